@@ -1,0 +1,212 @@
+"""What all rlman tasks share: the PSM at the RCM over a table, the endoscope, the sampling
+volumes, the normalised state, the paper's sparse reward and input checking."""
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence, Union
+
+import numpy as np
+import sapien
+import torch
+
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.building import actors
+from mani_skill.utils.structs.pose import Pose
+from mani_skill.utils.structs.types import DefaultMaterialsConfig, SceneConfig, SimConfig
+
+from rlman_ms import geometry as geo
+from rlman_ms import randomization as rnd
+from rlman_ms.robot import kinematics as kin
+from rlman_ms.robot.psm import DVRKPSM, home_qpos
+
+# Number of uniforms each variable draws at every reset, drawn in this order whether or not the
+# variable is randomised, so toggling one variable never changes the others' values.
+_DRAWS = (("tool_pos", 4), ("target", 4), ("rail_pos", 3), ("rail_orientation", 3), ("grasp_site", 1))
+
+
+class RlmanBaseEnv(BaseEnv):
+    """Base of the rlman tasks. Options beyond ManiSkill's BaseEnv:
+
+    randomization: a preset "E1".."E6" or a list of variables (rlman_ms.randomization).
+    volume: "full", "train" or "test" (the held-out octant x, y, z > p_home).
+    workspace_half_size: omega in metres (default 0.05); states are (p - p_home) / omega.
+    step_size: sigma in metres, the tool step at |action| = 1 (default 0.005).
+    success_threshold: metres (default 0.003).
+    """
+
+    SUPPORTED_ROBOTS = ["dvrk_psm"]
+    SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
+    TASK_VARIABLES: tuple = ()
+    DEFAULT_RANDOMIZATION: tuple = ()
+    DENSE_REWARD_SCALE = 1.0
+    """Largest value of compute_dense_reward; normalized_dense divides by it."""
+    agent: DVRKPSM
+
+    def __init__(
+        self,
+        *args,
+        robot_uids: str = "dvrk_psm",
+        randomization: Union[str, Sequence[str], None] = None,
+        volume: str = "full",
+        workspace_half_size: float = geo.WORKSPACE_HALF_SIZE,
+        step_size: float = geo.DEFAULT_STEP_SIZE,
+        success_threshold: float = geo.SUCCESS_THRESHOLD,
+        **kwargs,
+    ):
+        if robot_uids != "dvrk_psm":
+            raise ValueError(f"unknown robot_uids {robot_uids!r}: rlman tasks support only {self.SUPPORTED_ROBOTS}")
+        self.randomized = rnd.parse_randomization(randomization, self.TASK_VARIABLES, self.DEFAULT_RANDOMIZATION)
+        self.volume = rnd.check_volume(volume)
+        for name, value in (("workspace_half_size", workspace_half_size), ("step_size", step_size), ("success_threshold", success_threshold)):
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number of metres, got {value!r}")
+        self.workspace_half_size = float(workspace_half_size)
+        self.step_size = float(step_size)
+        self.success_threshold = float(success_threshold)
+        self.point_lo, self.point_hi = rnd.point_box(self.workspace_half_size)
+        super().__init__(*args, robot_uids=robot_uids, **kwargs)
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def _default_sim_config(self):
+        # Millimetre parts: a 1 mm contact offset (ManiSkill's 2 cm default would make the jaws
+        # touch a 10 mm rail from afar), more solver iterations for stable small contacts.
+        return SimConfig(
+            sim_freq=200,
+            control_freq=20,
+            scene_config=SceneConfig(
+                contact_offset=0.001,
+                rest_offset=0.0,
+                solver_position_iterations=20,
+                solver_velocity_iterations=2,
+                bounce_threshold=0.05,
+                sleep_threshold=1e-5,
+            ),
+            default_materials_config=DefaultMaterialsConfig(static_friction=0.6, dynamic_friction=0.6, restitution=0.0),
+        )
+
+    @property
+    def _default_sensor_configs(self):
+        pose = sapien_utils.look_at(eye=geo.ENDOSCOPE_EYE, target=geo.ENDOSCOPE_TARGET)
+        return [
+            CameraConfig("endoscope", pose, geo.ENDOSCOPE_WIDTH, geo.ENDOSCOPE_HEIGHT, geo.ENDOSCOPE_FOVY,
+                         geo.ENDOSCOPE_NEAR, geo.ENDOSCOPE_FAR)
+        ]
+
+    @property
+    def _default_human_render_camera_configs(self):
+        pose = sapien_utils.look_at(eye=[0.22, -0.26, 0.22], target=[0.0, 0.0, 0.03])
+        return CameraConfig("render_camera", pose, 512, 512, 0.6, 0.01, 2.0)
+
+    def _load_agent(self, options: dict):
+        # Built directly (not by uid) so that the step size reaches the controller configs.
+        self.agent = DVRKPSM(
+            self.scene, self._control_freq, self._control_mode,
+            initial_pose=sapien.Pose(p=geo.RCM_POS), ee_step_size=self.step_size,
+        )
+
+    def _load_scene(self, options: dict):
+        half = geo.TABLE_HALF_SIZE
+        self.table = actors.build_box(
+            self.scene, half_sizes=list(half), color=[0.85, 0.80, 0.75, 1], name="table",
+            body_type="static", initial_pose=sapien.Pose(p=[0, 0, geo.TABLE_TOP_Z - half[2]]),
+        )
+        self._home_pos = torch.tensor(geo.HOME_POS, dtype=torch.float32, device=self.device)
+        self._home_qpos = torch.tensor(home_qpos(), dtype=torch.float32, device=self.device)
+        self._active_joint_idx = torch.arange(len(self._home_qpos), device=self.device, dtype=torch.int32)
+
+    # ------------------------------------------------------------------ episode
+    def _draw_uniforms(self, env_idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Per-env seeded uniforms (same on CPU and GPU), one block per variable."""
+        total = sum(n for _, n in _DRAWS)
+        u = self._batched_episode_rng[env_idx].uniform(size=total)
+        u = torch.as_tensor(np.asarray(u).reshape(len(env_idx), total), dtype=torch.float32, device=self.device)
+        out, i = {}, 0
+        for name, n in _DRAWS:
+            out[name] = u[:, i:i + n]
+            i += n
+        return out
+
+    def sample_point(self, u: torch.Tensor) -> torch.Tensor:
+        """A tool/target point in this env's volume from uniforms (B, 4)."""
+        return rnd.sample_box(u, self.point_lo, self.point_hi, self.volume)
+
+    def sample_table_point(self, u: torch.Tensor) -> torch.Tensor:
+        """An (x, y) point on the table in this env's volume from uniforms (B, 3)."""
+        lo, hi = geo.HOME_POS[:2] - self.workspace_half_size, geo.HOME_POS[:2] + self.workspace_half_size
+        return rnd.sample_box(u, lo, hi, self.volume)
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        self._episode_uniforms = self._draw_uniforms(env_idx)
+        b = len(env_idx)
+        with torch.device(self.device):
+            if "tool_pos" in self.randomized:
+                tool_start = self.sample_point(self._episode_uniforms["tool_pos"])
+            else:
+                tool_start = self._home_pos.expand(b, 3)
+            self.set_tool_start(env_idx, tool_start)
+
+    def set_tool_start(self, env_idx: torch.Tensor, tcp_pos: torch.Tensor):
+        """Put the tcp at tcp_pos (world), tool pointing down as at home, jaws open."""
+        b = len(env_idx)
+        home = self._home_qpos.expand(b, -1)
+        home_tcp = kin.tcp_pose_matrix(home[:, :6].double())
+        target = tcp_pos.double() - torch.as_tensor(geo.RCM_POS, dtype=torch.float64, device=tcp_pos.device)
+        arm = kin.inverse_kinematics(target, home_tcp[:, :3, :3], q_reference=home[:, :6].double()).float()
+        qpos = torch.cat([arm, home[:, 6:]], dim=1)
+        self.agent.robot.set_qpos(qpos)
+        self.agent.robot.set_qvel(torch.zeros_like(qpos))
+        robot = self.agent.robot
+        robot.set_joint_drive_targets(qpos, robot.active_joints, self._active_joint_idx)
+
+    # ------------------------------------------------------------------ helpers
+    def normalize_pos(self, p: torch.Tensor) -> torch.Tensor:
+        """World position -> (p - p_home) / omega, the paper's state normalisation."""
+        return (p - self._home_pos) / self.workspace_half_size
+
+    @property
+    def tool_tilt_deg(self) -> torch.Tensor:
+        """Angle between the tool axis (along the jaws) and the table normal pointing down."""
+        cos = (-self.agent.tool_axis[:, 2]).clamp(-1.0, 1.0)
+        return torch.rad2deg(torch.arccos(cos))
+
+    def _get_obs_extra(self, info: dict):
+        return dict(
+            tcp_pos=self.normalize_pos(self.agent.tcp_pos),
+            tcp_quat=self.agent.tcp_pose.q,
+            jaw_opening=self.agent.jaw_opening[:, None],
+        )
+
+    # ------------------------------------------------------------------ rewards
+    def compute_sparse_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        # The paper's sparse reward: 0 on success, -1 otherwise.
+        return info["success"].to(torch.float32) - 1.0
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return self.compute_dense_reward(obs=obs, action=action, info=info) / self.DENSE_REWARD_SCALE
+
+    # ------------------------------------------------------------------ input checks
+    def step(self, action):
+        self._check_action(action)
+        return super().step(action)
+
+    def _check_action(self, action):
+        if action is None:
+            return
+        if isinstance(action, dict):
+            action = action.get("action", None)
+            if action is None:
+                return
+        if not isinstance(action, (np.ndarray, torch.Tensor)):
+            action = np.asarray(action, dtype=np.float32)
+        single = tuple(self._orig_single_action_space.shape)
+        shape = tuple(action.shape)
+        if shape != single and shape != (self.num_envs, *single):
+            raise ValueError(
+                f"action has shape {shape}; control mode {self.control_mode!r} expects {single}"
+                + (f" or {(self.num_envs, *single)}" if self.num_envs > 1 else "")
+            )
+        nan = torch.isnan(action).any() if isinstance(action, torch.Tensor) else np.isnan(action).any()
+        if nan:
+            raise ValueError("action contains NaN")

@@ -1,0 +1,85 @@
+"""RlmanReachTarget-v1: bring the tool tip to a 5 mm target sphere (the paper's image reach)."""
+from __future__ import annotations
+
+from typing import Any
+
+import sapien
+import torch
+
+from mani_skill.utils.building import actors
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+
+from rlman_ms import geometry as geo
+from rlman_ms.envs.base import RlmanBaseEnv
+
+# Where the target sits when it is not randomised (inside the train volume).
+FIXED_TARGET_POS = (-0.02, 0.025, 0.04)
+
+
+@register_env("RlmanReachTarget-v1", max_episode_steps=100)
+class RlmanReachTargetEnv(RlmanBaseEnv):
+    """**Task:** move the PSM's tool tip (agent.tcp) to a 5 mm red sphere.
+
+    **Randomisations** (`randomization`, default `["target"]`): `target` uniform in the volume's
+    tool box; `tool_pos` the start of the tool tip in the same box (else p_home). Presets apply
+    their `tool_pos`/`target` entries.
+
+    **Success:** tool tip within `success_threshold` (3 mm) of the target centre.
+
+    **Rewards:** sparse 0 / -1; dense -||p - g|| / omega (the paper's -k||p - g||, k = 1/omega),
+    normalized_dense = max(0, 1 - ||p - g|| / (4 omega)).
+
+    **Observations:** state: qpos, qvel, tcp position (normalised), tcp quaternion, jaw opening,
+    goal and tool-to-goal (normalised). Image modes drop the goal terms: the target is seen by
+    the `endoscope` camera.
+    """
+
+    TASK_VARIABLES = ("tool_pos", "target")
+    DEFAULT_RANDOMIZATION = ("target",)
+
+    def _load_scene(self, options: dict):
+        super()._load_scene(options)
+        self.target = actors.build_sphere(
+            self.scene, radius=geo.TARGET_RADIUS, color=[0.9, 0.1, 0.1, 1], name="target",
+            body_type="kinematic", add_collision=False, initial_pose=sapien.Pose(p=FIXED_TARGET_POS),
+        )
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        super()._initialize_episode(env_idx, options)
+        b = len(env_idx)
+        with torch.device(self.device):
+            if "target" in self.randomized:
+                goal = self.sample_point(self._episode_uniforms["target"])
+            else:
+                goal = torch.tensor(FIXED_TARGET_POS).expand(b, 3)
+            self.target.set_pose(Pose.create_from_pq(goal))
+
+    @property
+    def goal_pos(self) -> torch.Tensor:
+        return self.target.pose.p
+
+    def evaluate(self):
+        dist = torch.linalg.norm(self.goal_pos - self.agent.tcp_pos, dim=1)
+        return dict(
+            success=dist < self.success_threshold,
+            fail=torch.zeros_like(dist, dtype=torch.bool),
+            tool_to_goal_dist=dist,
+        )
+
+    def _get_obs_extra(self, info: dict):
+        obs = super()._get_obs_extra(info)
+        if self.obs_mode_struct.state:
+            obs.update(
+                goal_pos=self.normalize_pos(self.goal_pos),
+                tcp_to_goal=(self.goal_pos - self.agent.tcp_pos) / self.workspace_half_size,
+            )
+        return obs
+
+    DENSE_REWARD_SCALE = 1.0
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return -info["tool_to_goal_dist"] / self.workspace_half_size
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return (1.0 - info["tool_to_goal_dist"] / (4 * self.workspace_half_size)).clamp_min(0.0)

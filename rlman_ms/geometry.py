@@ -1,0 +1,85 @@
+"""Shared geometry of the rlman scenes, in SI units (metres, radians), real scale.
+
+World frame: origin on the table top directly under the remote centre of motion (RCM),
+z up. The PSM's root frame sits at the RCM with axes aligned to the world's, so
+"root-frame" tool steps are world-axis steps. Numbers come from facts.md.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# --- Scene (facts.md section 2) ------------------------------------------------------------
+RCM_HEIGHT = 0.1234
+"""The table top lies this far below the RCM in the rail scenes."""
+RCM_POS = np.array([0.0, 0.0, RCM_HEIGHT])
+TABLE_TOP_Z = 0.0
+TABLE_HALF_SIZE = np.array([0.20, 0.20, 0.01])
+HOME_HEIGHT = 0.053
+"""p_home is about 5.3 cm above the table, under the RCM."""
+HOME_POS = np.array([0.0, 0.0, HOME_HEIGHT])
+
+# --- Workspace and action scale (facts.md section 5) -------------------------------------
+WORKSPACE_HALF_SIZE = 0.05
+"""omega: half side of the sampling box around p_home; states are (p - p_home) / omega."""
+DEFAULT_STEP_SIZE = 0.005
+"""sigma, metres per axis per step at |action| = 1. 1 mm (old code) cannot cross the 10 cm
+box and return within 100 steps; 5 mm lets the scripted experts finish every episode."""
+SUCCESS_THRESHOLD = 0.003
+MIN_TOOL_DEPTH = 0.05
+"""The tool tip is kept at least 5 cm below the RCM (the dVRK gives Cartesian control only
+once the shaft is well past the RCM, and the reach figures of facts.md hold from 5 cm)."""
+TOOL_MIN_HEIGHT = 0.015
+"""Lowest start/target height of the tool tip above the table (clear of the table top)."""
+
+# --- Endoscope (ECM) camera (facts.md section 2) -----------------------------------------
+ENDOSCOPE_WIDTH = 320
+ENDOSCOPE_HEIGHT = 240
+ENDOSCOPE_FOVY = 0.35
+ENDOSCOPE_NEAR = 0.01
+ENDOSCOPE_FAR = 0.70
+# Far enough back that the whole rail (centre +-5 cm, half length 4.8 cm, any yaw) and the
+# tool are inside the 20 degree vertical view; tilted like an endoscope through a second port.
+ENDOSCOPE_EYE = np.array([0.0, -0.40, 0.40])
+ENDOSCOPE_TARGET = np.array([0.0, -0.005, 0.02])
+
+# --- The PAF rail (facts.md section 3) ----------------------------------------------------
+RAIL_WIDTH = 0.0109
+RAIL_LENGTH = 0.09675
+RAIL_HEIGHT = 0.0115
+RAIL_NUM_SITES = 8
+RAIL_SITE_SPACING = 0.010
+RAIL_SITE_DEPTH = 0.004
+"""Grasp sites lie 4 mm inside the top of the rail."""
+# Rail frame: origin at the centre of the base (the suction-cup contact plane), x across the
+# width, y along the length, z up out of the base. Parts, bottom to top:
+RAIL_CUP_HEIGHT = 0.0015
+RAIL_CUP_RADIUS = 0.0035
+RAIL_NUM_CUPS = 10
+RAIL_PLATE_THICKNESS = 0.0030
+RAIL_POST_RADIUS = 0.0016
+"""The grasp sites are round posts on the spine, so the jaws close on them from any yaw."""
+RAIL_SPINE_WIDTH = 0.0040
+RAIL_SPINE_HEIGHT = 0.0015
+RAIL_MASS = 0.006
+"""About 6 g of silicone-like material."""
+
+RAIL_PLATE_TOP = RAIL_CUP_HEIGHT + RAIL_PLATE_THICKNESS
+RAIL_SITE_Z = RAIL_HEIGHT - RAIL_SITE_DEPTH
+
+
+def rail_site_offsets() -> np.ndarray:
+    """(8, 3) positions of the grasp sites in the rail frame, 10 mm apart, centred."""
+    y = (np.arange(RAIL_NUM_SITES) - (RAIL_NUM_SITES - 1) / 2) * RAIL_SITE_SPACING
+    return np.stack([np.zeros_like(y), y, np.full_like(y, RAIL_SITE_Z)], axis=1)
+
+
+def rail_cup_offsets() -> np.ndarray:
+    """(N, 3) centres of the suction cups' contact faces (z = 0) in the rail frame."""
+    span = RAIL_LENGTH - 2 * RAIL_CUP_RADIUS - 0.002
+    y = np.linspace(-span / 2, span / 2, RAIL_NUM_CUPS)
+    return np.stack([np.zeros_like(y), y, np.zeros_like(y)], axis=1)
+
+
+# --- Reach target (facts.md section 2) ---------------------------------------------------
+TARGET_RADIUS = 0.0025
+"""The reach target is a 5 mm sphere."""

@@ -1,0 +1,65 @@
+"""The PAF rail as a ManiSkill actor, loaded from assets/urdf/paf_rail.urdf, with its grasp
+sites and base as batched world quantities."""
+from __future__ import annotations
+
+import numpy as np
+import sapien
+import torch
+
+from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
+from mani_skill.utils.structs.actor import Actor
+
+from rlman_ms import geometry as geo
+from rlman_ms.assets import urdf_path
+
+
+def _rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate vectors v (B, N, 3) by quaternions q (B, 4)."""
+    b, n = v.shape[0], v.shape[1]
+    return quaternion_apply(q[:, None, :].expand(b, n, 4).reshape(-1, 4), v.reshape(-1, 3)).reshape(b, n, 3)
+
+
+class PAFRail:
+    """The rail actor plus its geometry. Rail frame: origin at the centre of the base's contact
+    plane, x across, y along, z out of the top; the suction cups face -z."""
+
+    def __init__(self, scene, name: str = "rail", initial_pose: sapien.Pose | None = None):
+        loader = scene.create_urdf_loader()
+        builder = loader.parse(str(urdf_path("paf_rail.urdf")))["actor_builders"][0]
+        builder.initial_pose = initial_pose or sapien.Pose(p=[0, 0, 0.0])
+        self.actor: Actor = builder.build(name=name)
+        dev = scene.device
+        self.site_offsets = torch.tensor(geo.rail_site_offsets(), dtype=torch.float32, device=dev)
+        w, l, h = geo.RAIL_WIDTH / 2, geo.RAIL_LENGTH / 2, geo.RAIL_HEIGHT
+        corners = np.array([[x, y, z] for x in (-w, w) for y in (-l, l) for z in (0.0, h)])
+        self.bbox_corners = torch.tensor(corners, dtype=torch.float32, device=dev)
+
+    @property
+    def pose(self):
+        return self.actor.pose
+
+    def grasp_site_positions(self) -> torch.Tensor:
+        """(B, 8, 3) world positions of the grasp sites."""
+        pose = self.actor.pose
+        b = pose.p.shape[0]
+        return pose.p[:, None, :] + _rotate(pose.q, self.site_offsets.expand(b, -1, -1))
+
+    def grasp_site_position(self, index: torch.Tensor) -> torch.Tensor:
+        """(B, 3) world position of grasp site index[b] of each env."""
+        sites = self.grasp_site_positions()
+        return sites[torch.arange(sites.shape[0], device=sites.device), index]
+
+    def top_normal(self) -> torch.Tensor:
+        """(B, 3) unit normal of the rail's top face (the base faces the opposite way)."""
+        q = self.actor.pose.q
+        return quaternion_apply(q, torch.tensor([0.0, 0.0, 1.0], device=q.device).expand(q.shape[0], 3))
+
+    def tilt_deg(self) -> torch.Tensor:
+        """Angle between the rail's top normal and world up, degrees."""
+        return torch.rad2deg(torch.arccos(self.top_normal()[:, 2].clamp(-1.0, 1.0)))
+
+    def rest_height(self, q: torch.Tensor, clearance: float = 0.0005) -> torch.Tensor:
+        """(B,) base height that keeps a rail with orientation q just above the table."""
+        b = q.shape[0]
+        lowest = _rotate(q, self.bbox_corners.expand(b, -1, -1))[:, :, 2].min(dim=1).values
+        return geo.TABLE_TOP_Z - lowest + clearance

@@ -1,0 +1,143 @@
+"""Randomisation presets (the paper's Table 2), sampling volumes and batched samplers.
+
+Variables: grasp_site (which of the rail's 8 sites), rail_pos, rail_orientation, tool_pos
+(where the tool tip starts) and target. Presets E1..E6 are the paper's PickPlaceRail
+experiments; a task applies a preset's variables that it has.
+
+Sampling boxes (world frame, metres; p_home = (0, 0, 0.053), omega = workspace_half_size):
+- tool_pos, target: x, y in p_home +- omega; z in [max(0.015, z_home - omega),
+  min(RCM - 0.05, z_home + omega)] = [0.015, 0.0734] at omega = 5 cm. The box is cut below
+  by the table (tool and targets stay above it) and above by the 5 cm minimum tool depth
+  under the RCM.
+- rail_pos: x, y in p_home +- omega; the rail rests on the table (z from its pose).
+Volumes: "full" is the whole box; "test" is the held-out octant x > x_home, y > y_home,
+z > z_home (for the rail, which lies on the table, the quadrant x > x_home, y > y_home);
+"train" is the rest (7/8 of the box by octants). Train and test never overlap.
+"""
+from __future__ import annotations
+
+import math
+from typing import Iterable, Sequence, Union
+
+import numpy as np
+import torch
+
+from rlman_ms import geometry as geo
+
+VARIABLES = ("grasp_site", "rail_pos", "rail_orientation", "tool_pos", "target")
+PRESETS = {
+    "E1": ("grasp_site",),
+    "E2": ("grasp_site", "rail_pos"),
+    "E3": ("grasp_site", "rail_pos", "rail_orientation"),
+    "E4": ("grasp_site", "rail_pos", "target"),
+    "E5": ("grasp_site", "rail_pos", "rail_orientation", "tool_pos"),
+    "E6": ("grasp_site", "rail_pos", "rail_orientation", "tool_pos", "target"),
+}
+VOLUMES = ("full", "train", "test")
+# Rail orientation ranges of the old code, radians: about x, y, z (applied in that order).
+RAIL_ORIENTATION_RANGES = (
+    (math.radians(-30.0), 0.0),
+    (math.radians(-45.0), math.radians(45.0)),
+    (math.radians(-45.0), math.radians(45.0)),
+)
+
+
+def parse_randomization(value: Union[str, Sequence[str], None], task_variables: Sequence[str], default: Sequence[str]) -> frozenset:
+    """A preset name or a list of variable names -> the set of variables this task randomises."""
+    if value is None:
+        return frozenset(default)
+    if isinstance(value, str):
+        if value in PRESETS:
+            return frozenset(v for v in PRESETS[value] if v in task_variables)
+        if value in VARIABLES:
+            value = [value]
+        else:
+            raise ValueError(
+                f"unknown randomization {value!r}: use a preset {sorted(PRESETS)} or a list of variables from {list(task_variables)}"
+            )
+    names = list(value)
+    for name in names:
+        if name not in task_variables:
+            raise ValueError(
+                f"unknown randomization variable {name!r} for this task: valid variables are {list(task_variables)} (presets: {sorted(PRESETS)})"
+            )
+    return frozenset(names)
+
+
+def check_volume(volume: str) -> str:
+    if volume not in VOLUMES:
+        raise ValueError(f"unknown volume {volume!r}: valid volumes are {list(VOLUMES)}")
+    return volume
+
+
+def point_box(omega: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners of the tool/target box for workspace half size omega."""
+    lo = geo.HOME_POS - omega
+    hi = geo.HOME_POS + omega
+    lo[2] = max(geo.TABLE_TOP_Z + geo.TOOL_MIN_HEIGHT, lo[2])
+    hi[2] = min(geo.RCM_HEIGHT - geo.MIN_TOOL_DEPTH, hi[2])
+    return lo, hi
+
+
+def in_test_region(points: torch.Tensor, dims: int = 3) -> torch.Tensor:
+    """True where a point lies in the held-out octant (quadrant for dims=2)."""
+    home = torch.as_tensor(geo.HOME_POS[:dims], dtype=points.dtype, device=points.device)
+    return (points[..., :dims] > home).all(dim=-1)
+
+
+def sample_box(u: torch.Tensor, lo: np.ndarray, hi: np.ndarray, volume: str) -> torch.Tensor:
+    """Map uniforms u (B, D+1) in [0, 1) to points (B, D) in the box [lo, hi] restricted to volume.
+
+    The extra uniform picks the sub-box for "train": the complement of the octant is split into
+    D disjoint boxes (x < home; x > home, y < home; ...), chosen with probability equal to
+    their volume, so the points are uniform over the training volume. Batched, no rejection.
+    """
+    dims = len(lo)
+    dev, dt = u.device, u.dtype
+    lo_t = torch.as_tensor(lo, dtype=dt, device=dev).expand(u.shape[0], dims).clone()
+    hi_t = torch.as_tensor(hi, dtype=dt, device=dev).expand(u.shape[0], dims).clone()
+    mid = torch.as_tensor(np.clip(geo.HOME_POS[:dims], lo, hi), dtype=dt, device=dev)
+    if volume == "test":
+        lo_t = torch.maximum(lo_t, mid)
+    elif volume == "train":
+        full = torch.as_tensor(hi - lo, dtype=dt, device=dev)
+        upper = torch.as_tensor(hi, dtype=dt, device=dev) - mid
+        lower = mid - torch.as_tensor(lo, dtype=dt, device=dev)
+        # Sub-box k: dims < k span the upper half, dim k the lower half, dims > k full.
+        vols = []
+        for k in range(dims):
+            v = lower[k]
+            for j in range(k):
+                v = v * upper[j]
+            for j in range(k + 1, dims):
+                v = v * full[j]
+            vols.append(v)
+        vols = torch.stack(vols)
+        cdf = torch.cumsum(vols, 0) / vols.sum()
+        k = torch.searchsorted(cdf, u[:, dims:dims + 1].contiguous()).clamp_max(dims - 1).squeeze(1)
+        for j in range(dims):
+            above = k > j  # this dim takes the upper half
+            at = k == j  # this dim takes the lower half
+            lo_t[:, j] = torch.where(above, mid[j], lo_t[:, j])
+            hi_t[:, j] = torch.where(at, mid[j], hi_t[:, j])
+    elif volume != "full":
+        check_volume(volume)
+    return lo_t + (hi_t - lo_t) * u[:, :dims]
+
+
+def euler_xyz_to_quat(angles: torch.Tensor) -> torch.Tensor:
+    """Rotations about fixed x, then y, then z (R = Rz Ry Rx), (B, 3) -> wxyz quaternions."""
+    hx, hy, hz = (angles[:, i] / 2 for i in range(3))
+    cx, sx, cy, sy, cz, sz = torch.cos(hx), torch.sin(hx), torch.cos(hy), torch.sin(hy), torch.cos(hz), torch.sin(hz)
+    w = cz * cy * cx + sz * sy * sx
+    x = cz * cy * sx - sz * sy * cx
+    y = cz * sy * cx + sz * cy * sx
+    z = sz * cy * cx - cz * sy * sx
+    return torch.stack([w, x, y, z], dim=1)
+
+
+def sample_rail_orientation(u: torch.Tensor) -> torch.Tensor:
+    """Uniforms (B, 3) -> (B, 4) quaternions within RAIL_ORIENTATION_RANGES."""
+    lo = torch.tensor([r[0] for r in RAIL_ORIENTATION_RANGES], dtype=u.dtype, device=u.device)
+    hi = torch.tensor([r[1] for r in RAIL_ORIENTATION_RANGES], dtype=u.dtype, device=u.device)
+    return euler_xyz_to_quat(lo + (hi - lo) * u)

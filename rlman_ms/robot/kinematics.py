@@ -1,0 +1,157 @@
+"""Batched kinematics of the dVRK PSM with the Large Needle Driver, from the modified DH table.
+
+Frames follow Craig's modified DH convention, as dVRK's PSM.json: frame i is reached from
+frame i-1 by RotX(alpha) TransX(a) RotZ(theta + offset) TransZ(d). Frame 0 is the RCM frame
+(z up; at q = 0 the shaft points along -z). All functions take torch tensors with a leading
+batch dimension and work on any device and floating dtype.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+HALF_PI = math.pi / 2
+
+
+@dataclass(frozen=True)
+class DHJoint:
+    name: str
+    prismatic: bool
+    alpha: float
+    a: float
+    d: float
+    theta_offset: float
+    lower: float
+    upper: float
+    effort: float
+
+
+# facts.md section 1. For the prismatic joint d = q + d (the -0.4318 offset).
+PSM_DH = (
+    DHJoint("outer_yaw", False, HALF_PI, 0.0, 0.0, HALF_PI, -1.588, 1.588, 3.3),
+    DHJoint("outer_pitch", False, -HALF_PI, 0.0, 0.0, -HALF_PI, -0.925, 0.925, 3.3),
+    DHJoint("outer_insertion", True, HALF_PI, 0.0, -0.4318, 0.0, 0.0, 0.240, 9.9),
+    DHJoint("outer_roll", False, 0.0, 0.0, 0.4162, 0.0, -4.538, 4.538, 0.33),
+    DHJoint("outer_wrist_pitch", False, -HALF_PI, 0.0, 0.0, -HALF_PI, -1.396, 1.396, 0.25),
+    DHJoint("outer_wrist_yaw", False, -HALF_PI, 0.0091, 0.0, -HALF_PI, -1.396, 1.396, 0.20),
+)
+ARM_JOINT_NAMES = tuple(j.name for j in PSM_DH)
+JAW_JOINT_NAMES = ("jaw_left", "jaw_right")
+JAW_EFFORT = 0.16
+JAW_FULL_OPEN = 0.4106
+"""rlman opens each jaw to 0.4106 rad; action/opening 1 maps to this angle per jaw."""
+JAW_LIMIT = math.radians(30.0)
+"""Hardware range of one jaw (the LND manual: 0 .. 30 degrees per jaw)."""
+TOOL_TIP_LENGTH = 0.0102
+"""From the wrist-yaw axis (dVRK's control point) to the jaw tips, as SurRoL and rlman."""
+WRIST_PITCH_TO_RCM_AT_ZERO = PSM_DH[2].d + PSM_DH[3].d
+"""-0.0156: at q3 = 0 the wrist-pitch axis is 15.6 mm before the RCM."""
+# dVRK's tooltip-offset rotation for the LND: tool z along the jaws (frame 6's y).
+TOOL_ROTATION = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]])
+
+ARM_LOWER = np.array([j.lower for j in PSM_DH])
+ARM_UPPER = np.array([j.upper for j in PSM_DH])
+
+
+def _dh_matrix(alpha: float, a: float, theta: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+    """RotX(alpha) TransX(a) RotZ(theta) TransZ(d), batched over theta/d: (B, 4, 4)."""
+    ct, st = torch.cos(theta), torch.sin(theta)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    zero, one = torch.zeros_like(theta), torch.ones_like(theta)
+    rows = [
+        [ct, -st, zero, zero + a],
+        [st * ca, ct * ca, zero - sa, -sa * d],
+        [st * sa, ct * sa, zero + ca, ca * d],
+        [zero, zero, zero, one],
+    ]
+    return torch.stack([torch.stack(r, dim=-1) for r in rows], dim=-2)
+
+
+def tool_tip_transform(dtype=torch.float64, device=None) -> torch.Tensor:
+    """Frame 6 -> tcp (the point between the jaw tips, z along the jaws)."""
+    t = torch.eye(4, dtype=dtype, device=device)
+    t[:3, :3] = torch.as_tensor(TOOL_ROTATION, dtype=dtype, device=device)
+    t[:3, 3] = torch.tensor([0.0, TOOL_TIP_LENGTH, 0.0], dtype=dtype, device=device)
+    return t
+
+
+def forward_kinematics(q: torch.Tensor) -> torch.Tensor:
+    """Frames 1..6 and the tcp in the RCM frame for arm joints q (B, 6): (B, 7, 4, 4)."""
+    frames = []
+    t = torch.eye(4, dtype=q.dtype, device=q.device).expand(q.shape[0], 4, 4)
+    for i, j in enumerate(PSM_DH):
+        if j.prismatic:
+            theta = torch.full_like(q[:, i], j.theta_offset)
+            d = q[:, i] + j.d
+        else:
+            theta = q[:, i] + j.theta_offset
+            d = torch.full_like(q[:, i], j.d)
+        t = t @ _dh_matrix(j.alpha, j.a, theta, d)
+        frames.append(t)
+    frames.append(t @ tool_tip_transform(q.dtype, q.device))
+    return torch.stack(frames, dim=1)
+
+
+def tcp_pose_matrix(q: torch.Tensor) -> torch.Tensor:
+    return forward_kinematics(q)[:, -1]
+
+
+def _wrap_near(angle: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    """angle + 2 pi k closest to reference (the roll joint spans more than one turn)."""
+    return angle + 2 * math.pi * torch.round((reference - angle) / (2 * math.pi))
+
+
+def inverse_kinematics(
+    tcp_pos: torch.Tensor,
+    tcp_rot: torch.Tensor,
+    q_reference: torch.Tensor | None = None,
+    clip_to_limits: bool = True,
+) -> torch.Tensor:
+    """Closed-form PSM inverse kinematics.
+
+    tcp_pos (B, 3) and tcp_rot (B, 3, 3) give the tcp pose in the RCM frame. Position comes from
+    yaw, pitch and insertion (the shaft line through the RCM and the wrist-pitch axis),
+    orientation from roll and the two wrist joints. q_reference (B, 6) picks the roll branch
+    nearest the current one. With clip_to_limits the result is clipped to the joint limits,
+    so an unreachable target moves the tool as far as the limits allow.
+    """
+    eps = torch.finfo(tcp_pos.dtype).eps
+    r6 = tcp_rot @ torch.as_tensor(TOOL_ROTATION, dtype=tcp_rot.dtype, device=tcp_rot.device).T
+    y6, z6 = r6[:, :, 1], r6[:, :, 2]
+    o6 = tcp_pos - TOOL_TIP_LENGTH * y6
+    # The shaft, the wrist link (x5) and the yaw axis (z6) are coplanar, and the plane holds the RCM.
+    normal = torch.linalg.cross(z6, o6, dim=-1)
+    x5 = torch.linalg.cross(normal, z6, dim=-1)
+    x5 = x5 / torch.linalg.norm(x5, dim=-1, keepdim=True).clamp_min(eps)
+    x5 = torch.where((x5 * o6).sum(-1, keepdim=True) < 0, -x5, x5)
+    o5 = o6 - PSM_DH[5].a * x5
+    depth = torch.linalg.norm(o5, dim=-1)
+    shaft = o5 / depth.clamp_min(eps)[:, None]
+    q1 = torch.atan2(shaft[:, 0], -shaft[:, 2])
+    q2 = torch.atan2(-shaft[:, 1], torch.linalg.norm(shaft[:, [0, 2]], dim=-1))
+    q3 = depth - WRIST_PITCH_TO_RCM_AT_ZERO
+    # Orientation: R3^T R6 = RotZ(q4) RotX(-pi/2) RotZ(q5 - pi/2) RotX(-pi/2) RotZ(q6 - pi/2).
+    zeros = torch.zeros_like(q1)
+    r3 = forward_kinematics(torch.stack([q1, q2, q3, zeros, zeros, zeros], dim=1))[:, 2, :3, :3]
+    m = r3.transpose(1, 2) @ r6
+    q5 = torch.atan2(-m[:, 2, 2], torch.linalg.norm(m[:, 2, :2], dim=-1))
+    q6 = torch.atan2(m[:, 2, 0], m[:, 2, 1])
+    q4 = torch.atan2(m[:, 1, 2], m[:, 0, 2])
+    if q_reference is not None:
+        q4 = _wrap_near(q4, q_reference[:, 3].to(q4.dtype))
+    q = torch.stack([q1, q2, q3, q4, q5, q6], dim=1)
+    if clip_to_limits:
+        lower = torch.as_tensor(ARM_LOWER, dtype=q.dtype, device=q.device)
+        upper = torch.as_tensor(ARM_UPPER, dtype=q.dtype, device=q.device)
+        q = torch.maximum(torch.minimum(q, upper), lower)
+    return q
+
+
+def shaft_distance_to_rcm(frames: torch.Tensor) -> torch.Tensor:
+    """Distance (B,) from the RCM (origin) to the shaft line through frames 3 and 4."""
+    o3, o4 = frames[:, 2, :3, 3], frames[:, 3, :3, 3]
+    axis = (o4 - o3) / torch.linalg.norm(o4 - o3, dim=-1, keepdim=True)
+    return torch.linalg.norm(torch.linalg.cross(-o3, axis, dim=-1), dim=-1)

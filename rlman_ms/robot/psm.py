@@ -1,0 +1,143 @@
+"""The dVRK Patient Side Manipulator with the Large Needle Driver as a ManiSkill agent."""
+from __future__ import annotations
+
+from copy import deepcopy
+
+import numpy as np
+import sapien
+import torch
+
+from mani_skill.agents.base_agent import BaseAgent, Keyframe
+from mani_skill.agents.controllers import (
+    PDJointPosControllerConfig,
+    PDJointPosMimicControllerConfig,
+)
+from mani_skill.agents.registration import register_agent
+from mani_skill.utils import sapien_utils
+
+from rlman_ms import geometry as geo
+from rlman_ms.assets import urdf_path
+from rlman_ms.robot import kinematics as kin
+from rlman_ms.robot.controllers import PSMEEPosControllerConfig, PSMEEPoseControllerConfig
+
+
+def home_qpos() -> np.ndarray:
+    """Joint positions (6 arm + 2 jaws) that put the tcp at p_home, tool pointing down, jaws open."""
+    depth = geo.RCM_HEIGHT - geo.HOME_HEIGHT
+    q3 = depth + kin.WRIST_PITCH_TO_RCM_AT_ZERO - kin.PSM_DH[5].a - kin.TOOL_TIP_LENGTH
+    return np.array([0.0, 0.0, q3, 0.0, 0.0, 0.0, kin.JAW_FULL_OPEN, kin.JAW_FULL_OPEN])
+
+
+@register_agent()
+class DVRKPSM(BaseAgent):
+    uid = "dvrk_psm"
+    urdf_path = str(urdf_path("dvrk_psm.urdf"))
+    # Friction on the jaws for the physical grasp of a few-gram rail.
+    urdf_config = dict(
+        _materials=dict(jaw=dict(static_friction=1.5, dynamic_friction=1.5, restitution=0.0)),
+        link=dict(
+            jaw_left_link=dict(material="jaw", patch_radius=0.002, min_patch_radius=0.001),
+            jaw_right_link=dict(material="jaw", patch_radius=0.002, min_patch_radius=0.001),
+        ),
+    )
+    fix_root_link = True
+    disable_self_collisions = True
+    keyframes = dict(home=Keyframe(qpos=home_qpos(), pose=sapien.Pose(p=geo.RCM_POS)))
+
+    arm_joint_names = list(kin.ARM_JOINT_NAMES)
+    jaw_joint_names = list(kin.JAW_JOINT_NAMES)
+    ee_link_name = "tcp"
+
+    # PD gains sized for each joint's moving inertia; force limits are dVRK's ftmax.
+    arm_stiffness = [1000.0, 1000.0, 4000.0, 2.0, 1.0, 1.0]
+    arm_damping = [8.0, 8.0, 40.0, 0.004, 0.001, 0.001]
+    arm_force_limit = [j.effort for j in kin.PSM_DH]
+    jaw_stiffness = 2.0
+    jaw_damping = 0.002
+    jaw_force_limit = kin.JAW_EFFORT
+
+    def __init__(self, *args, ee_step_size: float = geo.DEFAULT_STEP_SIZE, rot_step_size: float = 0.1, **kwargs):
+        # sigma: the largest tool step per control step, per axis (metres); and its rotation analogue.
+        self.ee_step_size = float(ee_step_size)
+        self.rot_step_size = float(rot_step_size)
+        super().__init__(*args, **kwargs)
+
+    @property
+    def _controller_configs(self):
+        gripper = PDJointPosMimicControllerConfig(
+            self.jaw_joint_names,
+            lower=0.0,
+            upper=kin.JAW_FULL_OPEN,
+            stiffness=self.jaw_stiffness,
+            damping=self.jaw_damping,
+            force_limit=self.jaw_force_limit,
+            normalize_action=True,  # psi in [-1, 1] -> opening (psi + 1) / 2 of full
+            mimic={"jaw_right": {"joint": "jaw_left"}},
+        )
+        common = dict(stiffness=self.arm_stiffness, damping=self.arm_damping, force_limit=self.arm_force_limit)
+        arm_pd_joint_pos = PDJointPosControllerConfig(
+            self.arm_joint_names, lower=None, upper=None, normalize_action=False, **common
+        )
+        delta = np.array([0.05, 0.05, 0.005, 0.1, 0.1, 0.1])
+        arm_pd_joint_delta_pos = PDJointPosControllerConfig(
+            self.arm_joint_names, lower=-delta, upper=delta, use_delta=True, **common
+        )
+        sigma = self.ee_step_size
+        arm_pd_ee_delta_pos = PSMEEPosControllerConfig(
+            joint_names=self.arm_joint_names, pos_lower=-sigma, pos_upper=sigma,
+            ee_link=self.ee_link_name, urdf_path=self.urdf_path, **common,
+        )
+        arm_pd_ee_delta_pose = PSMEEPoseControllerConfig(
+            joint_names=self.arm_joint_names, pos_lower=-sigma, pos_upper=sigma,
+            rot_lower=-self.rot_step_size, rot_upper=self.rot_step_size,
+            ee_link=self.ee_link_name, urdf_path=self.urdf_path, **common,
+        )
+        return dict(
+            pd_ee_delta_pos=dict(arm=arm_pd_ee_delta_pos, gripper=gripper),
+            pd_ee_delta_pose=dict(arm=arm_pd_ee_delta_pose, gripper=deepcopy(gripper)),
+            pd_joint_pos=dict(arm=arm_pd_joint_pos, gripper=deepcopy(gripper)),
+            pd_joint_delta_pos=dict(arm=arm_pd_joint_delta_pos, gripper=deepcopy(gripper)),
+        )
+
+    def _after_loading_articulation(self):
+        # The dVRK arm runs gravity compensation; its links do not sag under gravity.
+        for link in self.robot.links:
+            for obj in link._objs:
+                obj.disable_gravity = True
+
+    def _after_init(self):
+        self.tcp = sapien_utils.get_obj_by_name(self.robot.get_links(), self.ee_link_name)
+        self.jaw_links = [sapien_utils.get_obj_by_name(self.robot.get_links(), f"{n}_link") for n in self.jaw_joint_names]
+        self.shaft_link = sapien_utils.get_obj_by_name(self.robot.get_links(), "tool_main_link")
+        self._jaw_qidx = torch.tensor([self.robot.active_joints_map[n].active_index[0] for n in self.jaw_joint_names], device=self.device)
+
+    @property
+    def tcp_pose(self):
+        return self.tcp.pose
+
+    @property
+    def tcp_pos(self):
+        return self.tcp.pose.p
+
+    @property
+    def jaw_opening(self) -> torch.Tensor:
+        """Measured jaw opening in [0, 1] of full (mean of the two jaws)."""
+        q = self.robot.get_qpos()[:, self._jaw_qidx].mean(dim=1)
+        return (q / kin.JAW_FULL_OPEN).clamp(0.0, 1.0)
+
+    @property
+    def jaw_command(self) -> torch.Tensor:
+        """Commanded jaw opening in [0, 1] (the drive target the gripper action set)."""
+        q = self.robot.get_drive_targets()[:, self._jaw_qidx].mean(dim=1)
+        return (q / kin.JAW_FULL_OPEN).clamp(0.0, 1.0)
+
+    @property
+    def tool_axis(self) -> torch.Tensor:
+        """Unit vector along the jaws (tcp z axis) in the world frame, (B, 3)."""
+        from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
+
+        q = self.tcp.pose.q
+        return quaternion_apply(q, torch.tensor([0.0, 0.0, 1.0], device=q.device).expand_as(q[:, :3]))
+
+    def is_static(self, threshold: float = 0.2):
+        return torch.max(torch.abs(self.robot.get_qvel()[:, :6]), dim=1)[0] <= threshold
