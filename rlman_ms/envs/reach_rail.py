@@ -58,11 +58,12 @@ class RailTaskMixin:
         """(B, 3) world position of this episode's grasp site."""
         return self.rail.grasp_site_position(self.grasp_site_idx)
 
-    def _rail_obs(self):
+    def _rail_obs(self, info: dict):
+        pose = self.rail.pose
         return dict(
-            rail_pos=self.normalize_pos(self.rail.pose.p),
-            rail_quat=self.rail.pose.q,
-            grasp_site_pos=self.normalize_pos(self.grasp_site_pos),
+            rail_pos=self.normalize_pos(pose.p),
+            rail_quat=pose.q,
+            grasp_site_pos=self.normalize_pos(info["grasp_site_pos"]),
         )
 
 
@@ -97,9 +98,11 @@ class RlmanReachRailEnv(RailTaskMixin, RlmanBaseEnv):
         return self.grasp_site_pos
 
     def evaluate(self):
-        dist = torch.linalg.norm(self.grasp_site_pos - self.agent.tcp_pos, dim=1)
+        site = self.grasp_site_pos
+        dist = torch.linalg.norm(site - self.agent.tcp_pos, dim=1)
         tilt = self.tool_tilt_deg
         return dict(
+            grasp_site_pos=site,
             success=(dist < self.success_threshold) & (tilt <= TILT_TOLERANCE_DEG),
             fail=torch.zeros_like(dist, dtype=torch.bool),
             tool_to_goal_dist=dist,
@@ -111,8 +114,8 @@ class RlmanReachRailEnv(RailTaskMixin, RlmanBaseEnv):
     def _get_obs_extra(self, info: dict):
         obs = super()._get_obs_extra(info)
         if self.obs_mode_struct.state:
-            obs.update(self._rail_obs())
-            obs.update(tcp_to_goal=(self.grasp_site_pos - self.agent.tcp_pos) / self.workspace_half_size)
+            obs.update(self._rail_obs(info))
+            obs.update(tcp_to_goal=(info["grasp_site_pos"] - self.agent.tcp_pos) / self.workspace_half_size)
         return obs
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):

@@ -6,17 +6,16 @@ import numpy as np
 import sapien
 import torch
 
-from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
 from mani_skill.utils.structs.actor import Actor
 
 from rlman_ms import geometry as geo
 from rlman_ms.assets import urdf_path
+from rlman_ms.utils.quat import quat_rotate, quat_z_axis
 
 
 def _rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rotate vectors v (B, N, 3) by quaternions q (B, 4)."""
-    b, n = v.shape[0], v.shape[1]
-    return quaternion_apply(q[:, None, :].expand(b, n, 4).reshape(-1, 4), v.reshape(-1, 3)).reshape(b, n, 3)
+    return quat_rotate(q[:, None, :], v)
 
 
 class PAFRail:
@@ -51,8 +50,7 @@ class PAFRail:
 
     def top_normal(self) -> torch.Tensor:
         """(B, 3) unit normal of the rail's top face (the base faces the opposite way)."""
-        q = self.actor.pose.q
-        return quaternion_apply(q, torch.tensor([0.0, 0.0, 1.0], device=q.device).expand(q.shape[0], 3))
+        return quat_z_axis(self.actor.pose.q)
 
     def tilt_deg(self) -> torch.Tensor:
         """Angle between the rail's top normal and world up, degrees."""

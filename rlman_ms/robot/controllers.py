@@ -20,10 +20,10 @@ from mani_skill.agents.controllers.pd_ee_pose import (
     PDEEPoseControllerConfig,
 )
 from mani_skill.utils import sapien_utils
-from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 from mani_skill.utils.structs import Pose
 
 from rlman_ms.robot import kinematics as kin
+from rlman_ms.utils.quat import quat_conj, quat_mul, quat_rotate, quat_to_matrix
 
 
 class _PSMIKMixin:
@@ -43,6 +43,16 @@ class _PSMIKMixin:
         else:
             self.root_link = self.articulation.root
 
+    @property
+    def ee_pose_at_base(self):
+        # The PSM's root is fixed at the RCM: cache its pose instead of re-reading and inverting it.
+        if getattr(self, "_root_pq", None) is None:
+            root = self.root_link.pose
+            self._root_pq = (root.p.clone(), quat_conj(root.q))
+        ee = self.ee_link.pose
+        root_p, root_q_inv = self._root_pq
+        return Pose.create_from_pq(quat_rotate(root_q_inv, ee.p - root_p), quat_mul(root_q_inv, ee.q))
+
     def reset(self):
         super().reset()
         # pd_ee_delta_pos holds the tool orientation the episode (or control mode) started with.
@@ -53,7 +63,7 @@ class _PSMIKMixin:
             self._hold_q[self.scene._reset_mask] = current[self.scene._reset_mask]
 
     def _solve(self, target_pose: Pose) -> torch.Tensor:
-        rot = quaternion_to_matrix(target_pose.q)
+        rot = quat_to_matrix(target_pose.q)
         return kin.inverse_kinematics(target_pose.p, rot, q_reference=self.qpos).to(self.qpos.dtype)
 
     def set_action(self, action):
@@ -73,6 +83,8 @@ class PSMEEPosController(_PSMIKMixin, PDEEPosController):
     config: "PSMEEPosControllerConfig"
 
     def compute_target_pose(self, prev_ee_pose_at_base, action):
+        if self.config.use_delta and self.config.frame == "root_translation":
+            return Pose.create_from_pq(prev_ee_pose_at_base.p + action, self._hold_q)
         target = super().compute_target_pose(prev_ee_pose_at_base, action)
         return Pose.create_from_pq(target.p, self._hold_q)
 

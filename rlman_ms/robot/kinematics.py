@@ -52,6 +52,9 @@ WRIST_PITCH_TO_RCM_AT_ZERO = PSM_DH[2].d + PSM_DH[3].d
 # dVRK's tooltip-offset rotation for the LND: tool z along the jaws (frame 6's y).
 TOOL_ROTATION = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]])
 
+MIN_WRIST_DEPTH = 0.005
+"""Closer than this to the RCM the IK keeps the shaft direction (see inverse_kinematics)."""
+
 ARM_LOWER = np.array([j.lower for j in PSM_DH])
 ARM_UPPER = np.array([j.upper for j in PSM_DH])
 
@@ -104,6 +107,15 @@ def _wrap_near(angle: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
     return angle + 2 * math.pi * torch.round((reference - angle) / (2 * math.pi))
 
 
+def _frame3_rotation(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
+    """Rotation of frame 3 (the shaft frame, z along the shaft) from yaw and pitch, (B, 3, 3)."""
+    s1, c1, s2, c2 = torch.sin(q1), torch.cos(q1), torch.sin(q2), torch.cos(q2)
+    x3 = torch.stack([-s1 * s2, -c2, s2 * c1], dim=-1)
+    z3 = torch.stack([s1 * c2, -s2, -c1 * c2], dim=-1)
+    y3 = torch.linalg.cross(z3, x3, dim=-1)
+    return torch.stack([x3, y3, z3], dim=-1)
+
+
 def inverse_kinematics(
     tcp_pos: torch.Tensor,
     tcp_rot: torch.Tensor,
@@ -122,20 +134,32 @@ def inverse_kinematics(
     r6 = tcp_rot @ torch.as_tensor(TOOL_ROTATION, dtype=tcp_rot.dtype, device=tcp_rot.device).T
     y6, z6 = r6[:, :, 1], r6[:, :, 2]
     o6 = tcp_pos - TOOL_TIP_LENGTH * y6
+    # The current shaft direction (from the reference joints, else straight down).
+    if q_reference is not None:
+        ref = q_reference.to(o6.dtype)
+        s1, c1, s2, c2 = torch.sin(ref[:, 0]), torch.cos(ref[:, 0]), torch.sin(ref[:, 1]), torch.cos(ref[:, 1])
+        shaft_ref = torch.stack([s1 * c2, -s2, -c1 * c2], dim=-1)
+    else:
+        shaft_ref = torch.tensor([0.0, 0.0, -1.0], dtype=o6.dtype, device=o6.device).expand_as(o6)
     # The shaft, the wrist link (x5) and the yaw axis (z6) are coplanar, and the plane holds the RCM.
     normal = torch.linalg.cross(z6, o6, dim=-1)
     x5 = torch.linalg.cross(normal, z6, dim=-1)
     x5 = x5 / torch.linalg.norm(x5, dim=-1, keepdim=True).clamp_min(eps)
-    x5 = torch.where((x5 * o6).sum(-1, keepdim=True) < 0, -x5, x5)
+    # x5 points distally: within +-80 deg wrist pitch of the shaft.
+    x5 = torch.where((x5 * shaft_ref).sum(-1, keepdim=True) < 0, -x5, x5)
     o5 = o6 - PSM_DH[5].a * x5
-    depth = torch.linalg.norm(o5, dim=-1)
-    shaft = o5 / depth.clamp_min(eps)[:, None]
+    # Within MIN_WRIST_DEPTH of the RCM (or behind it, inside the cannula) the shaft direction
+    # o5 / |o5| is ill-conditioned: keep the reference shaft direction and only retract/insert.
+    along = (o5 * shaft_ref).sum(-1)
+    dist = torch.linalg.norm(o5, dim=-1)
+    near_rcm = along < MIN_WRIST_DEPTH
+    shaft = torch.where(near_rcm[:, None], shaft_ref, o5 / dist.clamp_min(eps)[:, None])
+    depth = torch.where(near_rcm, along, dist)
     q1 = torch.atan2(shaft[:, 0], -shaft[:, 2])
     q2 = torch.atan2(-shaft[:, 1], torch.linalg.norm(shaft[:, [0, 2]], dim=-1))
     q3 = depth - WRIST_PITCH_TO_RCM_AT_ZERO
     # Orientation: R3^T R6 = RotZ(q4) RotX(-pi/2) RotZ(q5 - pi/2) RotX(-pi/2) RotZ(q6 - pi/2).
-    zeros = torch.zeros_like(q1)
-    r3 = forward_kinematics(torch.stack([q1, q2, q3, zeros, zeros, zeros], dim=1))[:, 2, :3, :3]
+    r3 = _frame3_rotation(q1, q2)
     m = r3.transpose(1, 2) @ r6
     q5 = torch.atan2(-m[:, 2, 2], torch.linalg.norm(m[:, 2, :2], dim=-1))
     q6 = torch.atan2(m[:, 2, 0], m[:, 2, 1])

@@ -18,13 +18,14 @@ from mani_skill.utils import sapien_utils
 from rlman_ms import geometry as geo
 from rlman_ms.assets import urdf_path
 from rlman_ms.robot import kinematics as kin
+from rlman_ms.utils.quat import quat_z_axis
 from rlman_ms.robot.controllers import PSMEEPosControllerConfig, PSMEEPoseControllerConfig
 
 
 def home_qpos() -> np.ndarray:
     """Joint positions (6 arm + 2 jaws) that put the tcp at p_home, tool pointing down, jaws open."""
     depth = geo.RCM_HEIGHT - geo.HOME_HEIGHT
-    q3 = depth + kin.WRIST_PITCH_TO_RCM_AT_ZERO - kin.PSM_DH[5].a - kin.TOOL_TIP_LENGTH
+    q3 = depth - kin.WRIST_PITCH_TO_RCM_AT_ZERO - kin.PSM_DH[5].a - kin.TOOL_TIP_LENGTH
     return np.array([0.0, 0.0, q3, 0.0, 0.0, 0.0, kin.JAW_FULL_OPEN, kin.JAW_FULL_OPEN])
 
 
@@ -99,6 +100,12 @@ class DVRKPSM(BaseAgent):
             pd_joint_delta_pos=dict(arm=arm_pd_joint_delta_pos, gripper=deepcopy(gripper)),
         )
 
+    def set_action(self, action):
+        # BaseAgent checks NaN with numpy on a torch tensor (a warning per step, CPU only).
+        if torch.isnan(action).any():
+            raise ValueError(f"action contains NaN: {action}")
+        self.controller.set_action(action)
+
     def _after_loading_articulation(self):
         # The dVRK arm runs gravity compensation; its links do not sag under gravity.
         for link in self.robot.links:
@@ -134,10 +141,7 @@ class DVRKPSM(BaseAgent):
     @property
     def tool_axis(self) -> torch.Tensor:
         """Unit vector along the jaws (tcp z axis) in the world frame, (B, 3)."""
-        from mani_skill.utils.geometry.rotation_conversions import quaternion_apply
-
-        q = self.tcp.pose.q
-        return quaternion_apply(q, torch.tensor([0.0, 0.0, 1.0], device=q.device).expand_as(q[:, :3]))
+        return quat_z_axis(self.tcp.pose.q)
 
     def is_static(self, threshold: float = 0.2):
         return torch.max(torch.abs(self.robot.get_qvel()[:, :6]), dim=1)[0] <= threshold

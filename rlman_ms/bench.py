@@ -1,0 +1,156 @@
+"""Throughput benchmark: env steps per second of every rlman task beside ManiSkill's
+PickCube-v1, measured in the same run on the same machine.
+
+    python -m rlman_ms.bench                 # full table (CPU sim)
+    python -m rlman_ms.bench --steps 300     # quicker
+    python -m rlman_ms.bench --sim-backend physx_cuda --num-envs 1024   # GPU sim (state only)
+
+Configurations: state obs in pd_ee_delta_pos and in pd_joint_delta_pos (one env, one
+process), rgb obs in pd_ee_delta_pos, and 2 subprocess envs (gymnasium AsyncVectorEnv,
+forkserver; fork deadlocks once SAPIEN is initialised) with state obs in pd_ee_delta_pos.
+Ratios compare each task with PickCube-v1 in the same configuration.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+REFERENCE = "PickCube-v1"
+CONFIGS = (
+    # name, obs mode, control mode, processes
+    ("state/ee_delta_pos", "state", "pd_ee_delta_pos", 1),
+    ("state/joint_delta_pos", "state", "pd_joint_delta_pos", 1),
+    ("rgb/ee_delta_pos", "rgb", "pd_ee_delta_pos", 1),
+    ("2proc/state/ee_delta_pos", "state", "pd_ee_delta_pos", 2),
+)
+
+
+def _make(env_id: str, obs_mode: str, control_mode: str, **kw):
+    import mani_skill.envs  # noqa: F401
+    import rlman_ms  # noqa: F401
+    from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
+
+    render_backend = "gpu" if "rgb" in obs_mode else "none"
+    env = gym.make(env_id, obs_mode=obs_mode, control_mode=control_mode, render_backend=render_backend, **kw)
+    return CPUGymWrapper(env) if kw.get("num_envs", 1) == 1 else env
+
+
+class _Maker:
+    """Picklable env factory for subprocess workers."""
+
+    def __init__(self, env_id, obs_mode, control_mode):
+        self.args = (env_id, obs_mode, control_mode)
+
+    def __call__(self):
+        return _make(*self.args)
+
+
+def bench_single(env_id: str, obs_mode: str, control_mode: str, steps: int, seed: int = 0) -> float:
+    env = _make(env_id, obs_mode, control_mode)
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    for a in actions[:20]:  # warm-up
+        env.step(a)
+    t = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    rate = steps / (time.perf_counter() - t)
+    env.close()
+    return rate
+
+
+def bench_subproc(env_id: str, obs_mode: str, control_mode: str, steps: int, processes: int, seed: int = 0) -> float:
+    venv = gym.vector.AsyncVectorEnv([_Maker(env_id, obs_mode, control_mode) for _ in range(processes)], context="forkserver")
+    venv.action_space.seed(seed)
+    venv.reset(seed=seed)
+    for _ in range(10):
+        venv.step(venv.action_space.sample())
+    t = time.perf_counter()
+    for _ in range(steps // processes):
+        venv.step(venv.action_space.sample())  # autoreset inside the vector env
+    rate = (steps // processes) * processes / (time.perf_counter() - t)
+    venv.close()
+    return rate
+
+
+def bench_gpu(env_id: str, num_envs: int, steps: int, control_mode: str) -> float:
+    env = gym.make(env_id, obs_mode="state", control_mode=control_mode, num_envs=num_envs, sim_backend="physx_cuda", render_backend="none")
+    env.reset(seed=0)
+    low = torch.as_tensor(env.action_space.low, device=env.unwrapped.device)
+    high = torch.as_tensor(env.action_space.high, device=env.unwrapped.device)
+    for _ in range(5):
+        env.step(low + (high - low) * torch.rand_like(low))
+    torch.cuda.synchronize()
+    t = time.perf_counter()
+    for _ in range(steps):
+        env.step(low + (high - low) * torch.rand_like(low))
+    torch.cuda.synchronize()
+    rate = steps * num_envs / (time.perf_counter() - t)
+    env.close()
+    return rate
+
+
+def main(argv=None) -> int:
+    import rlman_ms
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=1000, help="env steps per state configuration")
+    parser.add_argument("--rgb-steps", type=int, default=300, help="env steps per rgb configuration")
+    parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS))
+    parser.add_argument("--configs", nargs="*", default=[c[0] for c in CONFIGS], help="subset of configuration names")
+    parser.add_argument("--sim-backend", default="physx_cpu")
+    parser.add_argument("--num-envs", type=int, default=1024, help="GPU sim only")
+    parser.add_argument("--json", help="also write the results to this JSON file")
+    args = parser.parse_args(argv)
+
+    results: dict[str, dict[str, float]] = {}
+    if args.sim_backend == "physx_cuda":
+        for env_id in [REFERENCE, *args.env_ids]:
+            results[env_id] = {}
+            for cm in ("pd_joint_delta_pos", "pd_ee_delta_pos"):
+                results[env_id][f"gpu{args.num_envs}/state/{cm}"] = bench_gpu(env_id, args.num_envs, max(args.steps // 10, 50), cm)
+                print(env_id, cm, f"{results[env_id][f'gpu{args.num_envs}/state/{cm}']:.0f} steps/s", flush=True)
+    else:
+        configs = [c for c in CONFIGS if c[0] in args.configs]
+        for env_id in [REFERENCE, *args.env_ids]:
+            results[env_id] = {}
+            for name, obs_mode, cm, procs in configs:
+                steps = args.rgb_steps if obs_mode == "rgb" else args.steps
+                if procs == 1:
+                    rate = bench_single(env_id, obs_mode, cm, steps)
+                else:
+                    rate = bench_subproc(env_id, obs_mode, cm, steps, procs)
+                results[env_id][name] = rate
+                print(f"{env_id:34s} {name:26s} {rate:8.1f} steps/s", file=sys.stderr, flush=True)
+    names = list(next(iter(results.values())).keys())
+    ref = results[REFERENCE]
+    header = "| env | " + " | ".join(names) + " |"
+    print(header)
+    print("|" + "---|" * (len(names) + 1))
+    for env_id, row in results.items():
+        cells = []
+        for n in names:
+            cell = f"{row[n]:.0f}"
+            if env_id != REFERENCE:
+                cell += f" ({row[n] / ref[n]:.2f}x)"
+            cells.append(cell)
+        print(f"| {env_id} | " + " | ".join(cells) + " |")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    mp.set_start_method("forkserver", force=True)
+    sys.exit(main())

@@ -1,0 +1,53 @@
+"""Observation wrappers."""
+from __future__ import annotations
+
+import cv2
+import gymnasium as gym
+import numpy as np
+import torch
+
+
+class EndoscopeGreyWrapper(gym.ObservationWrapper):
+    """The paper's image state: the endoscope's RGB frame as a 64 x 64 grey image (OpenCV).
+
+    Wrap a ManiSkill env made with an obs mode that includes rgb (e.g. obs_mode="rgb").
+    Observations become uint8 tensors of shape (num_envs, size, size, 1); with
+    include_state=True a dict {"image": ..., "state": flat agent + task state} instead.
+    """
+
+    def __init__(self, env: gym.Env, size: int = 64, camera: str = "endoscope", include_state: bool = False):
+        super().__init__(env)
+        base = env.unwrapped
+        if "rgb" not in base.obs_mode:
+            raise ValueError(f"EndoscopeGreyWrapper needs an rgb obs mode, the env has obs_mode={base.obs_mode!r}")
+        self.size, self.camera, self.include_state = int(size), camera, include_state
+        image_space = gym.spaces.Box(0, 255, (base.num_envs, self.size, self.size, 1), dtype=np.uint8)
+        if include_state:
+            state = self._state(base._init_raw_obs)
+            state_space = gym.spaces.Box(-np.inf, np.inf, tuple(state.shape), dtype=np.float32)
+            self.observation_space = gym.spaces.Dict(image=image_space, state=state_space)
+        else:
+            self.observation_space = image_space
+
+    def _state(self, obs: dict) -> torch.Tensor:
+        from mani_skill.utils import common
+
+        parts = {k: obs[k] for k in ("agent", "extra") if k in obs}
+        return common.flatten_state_dict(parts, use_torch=True)
+
+    def grey(self, rgb: torch.Tensor) -> torch.Tensor:
+        """(B, H, W, 3) uint8 -> (B, size, size, 1) uint8, grey via OpenCV, area resampling."""
+        frames = rgb.cpu().numpy()
+        out = np.empty((frames.shape[0], self.size, self.size, 1), dtype=np.uint8)
+        for i, frame in enumerate(frames):
+            grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
+            out[i, :, :, 0] = cv2.resize(grey, (self.size, self.size), interpolation=cv2.INTER_AREA)
+        return torch.from_numpy(out).to(rgb.device)
+
+    def observation(self, obs):
+        if self.camera not in obs["sensor_data"]:
+            raise KeyError(f"camera {self.camera!r} not in the observation; cameras: {list(obs['sensor_data'])}")
+        image = self.grey(obs["sensor_data"][self.camera]["rgb"])
+        if self.include_state:
+            return dict(image=image, state=self._state(obs))
+        return image
