@@ -28,8 +28,10 @@ SUCCESS_THRESHOLD = 0.003
 MIN_TOOL_DEPTH = 0.05
 """The tool tip is kept at least 5 cm below the RCM (the dVRK gives Cartesian control only
 once the shaft is well past the RCM, and the reach figures of facts.md hold from 5 cm)."""
-TOOL_MIN_HEIGHT = 0.015
-"""Lowest start/target height of the tool tip above the table (clear of the table top)."""
+TARGET_MIN_HEIGHT = 0.015
+"""Lowest target height above the table (a carried rail hangs 7.5 mm below its grasp site)."""
+TOOL_START_MIN_HEIGHT = 0.025
+"""Lowest start height of the tool tip: 1 cm above the rail's top, so a start never sits on it."""
 
 # --- Endoscope (ECM) camera (facts.md section 2) -----------------------------------------
 ENDOSCOPE_WIDTH = 320

@@ -5,10 +5,11 @@ Variables: grasp_site (which of the rail's 8 sites), rail_pos, rail_orientation,
 experiments; a task applies a preset's variables that it has.
 
 Sampling boxes (world frame, metres; p_home = (0, 0, 0.053), omega = workspace_half_size):
-- tool_pos, target: x, y in p_home +- omega; z in [max(0.015, z_home - omega),
+- target: x, y in p_home +- omega; z in [max(0.015, z_home - omega),
   min(RCM - 0.05, z_home + omega)] = [0.015, 0.0734] at omega = 5 cm. The box is cut below
-  by the table (tool and targets stay above it) and above by the 5 cm minimum tool depth
-  under the RCM.
+  by the table (targets stay above it) and above by the 5 cm minimum tool depth under the RCM.
+- tool_pos (the tool tip's start): the same but z from 0.025 (1 cm above the rail's top):
+  [0.025, 0.0734] at omega = 5 cm.
 - rail_pos: x, y in p_home +- omega; the rail rests on the table (z from its pose).
 Volumes: "full" is the whole box; "test" is the held-out octant x > x_home, y > y_home,
 z > z_home (for the rail, which lies on the table, the quadrant x > x_home, y > y_home);
@@ -70,11 +71,11 @@ def check_volume(volume: str) -> str:
     return volume
 
 
-def point_box(omega: float) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper corners of the tool/target box for workspace half size omega."""
+def point_box(omega: float, min_height: float = geo.TARGET_MIN_HEIGHT) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners of the target (or, with min_height, tool-start) box."""
     lo = geo.HOME_POS - omega
     hi = geo.HOME_POS + omega
-    lo[2] = max(geo.TABLE_TOP_Z + geo.TOOL_MIN_HEIGHT, lo[2])
+    lo[2] = max(geo.TABLE_TOP_Z + min_height, lo[2])
     hi[2] = min(geo.RCM_HEIGHT - geo.MIN_TOOL_DEPTH, hi[2])
     return lo, hi
 

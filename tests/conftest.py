@@ -18,11 +18,11 @@ def make(env_id, **kwargs):
 
 
 def goal_action(env, gain=1.0, jaw=1.0):
-    """Move straight at the goal, saturating at the step size."""
+    """Move straight at the goal: the step along the line to it, scaled to fit the action box."""
     u = env.unwrapped
     delta = (u.goal_pos - u.agent.tcp_pos) / u.step_size * gain
-    a = torch.cat([delta.clamp(-1, 1), torch.full((delta.shape[0], 1), jaw)], dim=1)
-    return a
+    delta = delta / delta.abs().max(dim=1, keepdim=True).values.clamp_min(1.0)
+    return torch.cat([delta, torch.full((delta.shape[0], 1), jaw)], dim=1)
 
 
 @pytest.fixture(autouse=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Optional, Sequence, Union
 
+import gymnasium as gym
 import numpy as np
 import sapien
 import torch
@@ -65,6 +66,7 @@ class RlmanBaseEnv(BaseEnv):
         self.step_size = float(step_size)
         self.success_threshold = float(success_threshold)
         self.point_lo, self.point_hi = rnd.point_box(self.workspace_half_size)
+        self.tool_lo, self.tool_hi = rnd.point_box(self.workspace_half_size, geo.TOOL_START_MIN_HEIGHT)
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
 
     # ------------------------------------------------------------------ configuration
@@ -129,8 +131,12 @@ class RlmanBaseEnv(BaseEnv):
         return out
 
     def sample_point(self, u: torch.Tensor) -> torch.Tensor:
-        """A tool/target point in this env's volume from uniforms (B, 4)."""
+        """A target point in this env's volume from uniforms (B, 4)."""
         return rnd.sample_box(u, self.point_lo, self.point_hi, self.volume)
+
+    def sample_tool_start(self, u: torch.Tensor) -> torch.Tensor:
+        """A tool-tip start in this env's volume from uniforms (B, 4)."""
+        return rnd.sample_box(u, self.tool_lo, self.tool_hi, self.volume)
 
     def sample_table_point(self, u: torch.Tensor) -> torch.Tensor:
         """An (x, y) point on the table in this env's volume from uniforms (B, 3)."""
@@ -142,7 +148,7 @@ class RlmanBaseEnv(BaseEnv):
         b = len(env_idx)
         with torch.device(self.device):
             if "tool_pos" in self.randomized:
-                tool_start = self.sample_point(self._episode_uniforms["tool_pos"])
+                tool_start = self.sample_tool_start(self._episode_uniforms["tool_pos"])
             else:
                 tool_start = self._home_pos.expand(b, 3)
             self.set_tool_start(env_idx, tool_start)
@@ -185,6 +191,12 @@ class RlmanBaseEnv(BaseEnv):
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         return self.compute_dense_reward(obs=obs, action=action, info=info) / self.DENSE_REWARD_SCALE
+
+    def reset(self, seed=None, options=None):
+        # Also seed gymnasium's env.np_random (BaseEnv keeps its own RNGs and skips it).
+        if seed is not None:
+            gym.Env.reset(self, seed=int(np.atleast_1d(seed)[0]))
+        return super().reset(seed=seed, options=options)
 
     # ------------------------------------------------------------------ input checks
     def step(self, action):

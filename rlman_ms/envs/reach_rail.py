@@ -113,7 +113,7 @@ class RlmanReachRailEnv(RailTaskMixin, RlmanBaseEnv):
 
     def _get_obs_extra(self, info: dict):
         obs = super()._get_obs_extra(info)
-        if self.obs_mode_struct.state:
+        if "state" in self.obs_mode:
             obs.update(self._rail_obs(info))
             obs.update(tcp_to_goal=(info["grasp_site_pos"] - self.agent.tcp_pos) / self.workspace_half_size)
         return obs

@@ -69,7 +69,7 @@ class RlmanReachTargetEnv(RlmanBaseEnv):
 
     def _get_obs_extra(self, info: dict):
         obs = super()._get_obs_extra(info)
-        if self.obs_mode_struct.state:
+        if "state" in self.obs_mode:
             obs.update(
                 goal_pos=self.normalize_pos(self.goal_pos),
                 tcp_to_goal=(self.goal_pos - self.agent.tcp_pos) / self.workspace_half_size,
