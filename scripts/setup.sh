@@ -54,19 +54,27 @@ setup_python() {
     "$PY" -m venv "$VENV"
   fi
   local vpy="$VENV/bin/python"
+  # pip, quiet unless it fails (then its whole output, less the warnings about absent
+  # find-links folders that some machines' pip.conf names).
+  pipq() {
+    local out rc=0
+    out=$("$vpy" -m pip "$@" 2>&1) || rc=$?
+    if [ "$rc" != 0 ]; then printf '%s\n' "$out" | grep -v "^WARNING: Location" >&2; fi
+    return $rc
+  }
   local stamp="$VENV/.rlman_installed"
   local want
   want=$(cat "$ROOT/pyproject.toml" | sha1sum | cut -d' ' -f1)
   if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && "$vpy" -c "import rlman_ms, torch, mani_skill" 2>/dev/null; then
     log "venv up to date"; return
   fi
-  "$vpy" -m pip install -q --upgrade pip
+  pipq install -q --upgrade pip
   if ! "$vpy" -c "import torch" 2>/dev/null; then
     log "installing torch==2.13.0 (CPU build)"
-    "$vpy" -m pip install -q torch==2.13.0
+    pipq install -q torch==2.13.0
   fi
   log "installing rlman_ms (editable) and its dependencies"
-  "$vpy" -m pip install -q -e "$ROOT[dev]"
+  pipq install -q -e "$ROOT[dev]"
   echo "$want" > "$stamp"
 }
 

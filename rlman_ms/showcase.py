@@ -1,0 +1,66 @@
+"""The README's main job: create every task, run its scripted expert, save an endoscope image
+(full frame and the paper's 64 x 64 grey frame) and a short video of each.
+
+    python -m rlman_ms.showcase --out outputs/showcase
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import gymnasium as gym
+import torch
+from tqdm import tqdm
+
+import rlman_ms
+from rlman_ms.experts import make_expert
+from rlman_ms.wrappers import EndoscopeGreyWrapper
+
+
+def run(env_id: str, out: Path, seed: int, video: bool) -> dict:
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    env = gym.make(env_id, obs_mode="rgb", render_mode="rgb_array")
+    max_steps = gym.spec(env_id).max_episode_steps
+    if video:
+        env = RecordEpisode(env, output_dir=str(out / "videos" / env_id), save_trajectory=False, save_video=True,
+                            video_fps=20, max_steps_per_video=max_steps, source_type="showcase")
+    grey = EndoscopeGreyWrapper(env)
+    expert = make_expert(env_id)
+    obs, _ = env.reset(seed=seed)
+    stem = env_id.replace("-v1", "")  # file names per task
+    cv2.imwrite(str(out / f"{stem}_endoscope_start.png"), obs["sensor_data"]["endoscope"]["rgb"][0].cpu().numpy()[..., ::-1])
+    steps, info = 0, {}
+    for steps in range(1, max_steps + 1):
+        obs, _, term, trunc, info = env.step(expert(env))
+        if bool(term.any()) or bool(trunc.any()):
+            break
+    cv2.imwrite(str(out / f"{stem}_endoscope_end.png"), obs["sensor_data"]["endoscope"]["rgb"][0].cpu().numpy()[..., ::-1])
+    cv2.imwrite(str(out / f"{stem}_grey64.png"), grey.observation(obs)[0].cpu().numpy())
+    env.close()
+    return dict(env_id=env_id, seed=seed, success=bool(info["success"][0]), steps=steps,
+                final_dist_mm=round(float(info.get("tool_to_goal_dist", torch.zeros(1))[0]) * 1e3, 2))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", default="outputs/showcase")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS))
+    parser.add_argument("--no-video", action="store_true")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = [run(env_id, out, args.seed, not args.no_video) for env_id in tqdm(args.env_ids, desc="tasks")]
+    for r in rows:
+        print(f"{r['env_id']:34s} success={r['success']} steps={r['steps']} final distance {r['final_dist_mm']} mm")
+    (out / "summary.json").write_text(json.dumps(rows, indent=2))
+    print(f"images, videos and summary.json in {out.resolve()}")
+    return 0 if all(r["success"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""The endoscope: what it sees over seeded resets, and the paper's 64 x 64 grey frame."""
+import numpy as np
+import pytest
+import torch
+
+from rlman_ms import geometry as geo
+from rlman_ms.wrappers import EndoscopeGreyWrapper
+from conftest import make
+
+
+def project(points, param):
+    """World points (N, 3) -> pixel (u, v) and depth with the camera's OpenCV parameters."""
+    ext = param["extrinsic_cv"][0].double()
+    K = param["intrinsic_cv"][0].double()
+    cam = points.double() @ ext[:3, :3].T + ext[:3, 3]
+    uv = cam @ K.T
+    return uv[:, :2] / uv[:, 2:], cam[:, 2]
+
+
+def in_image(uv, depth, margin=2):
+    return bool(torch.all((uv[:, 0] >= margin) & (uv[:, 0] < geo.ENDOSCOPE_WIDTH - margin)
+                          & (uv[:, 1] >= margin) & (uv[:, 1] < geo.ENDOSCOPE_HEIGHT - margin)
+                          & (depth > geo.ENDOSCOPE_NEAR) & (depth < geo.ENDOSCOPE_FAR)))
+
+
+@pytest.mark.parametrize("env_id,randomization", [("RlmanReachTarget-v1", ["tool_pos", "target"]), ("RlmanReachRail-v1", "E5")])
+def test_endoscope_sees_tool_rail_and_target_over_100_resets(env_id, randomization):
+    env = make(env_id, obs_mode="segmentation", randomization=randomization)
+    u = env.unwrapped
+    ids = {obj.name: i for i, obj in u.segmentation_id_map.items()}
+    goal_name = "target" if "Target" in env_id else "rail"
+    seen = {"jaw_left_link": 0, "jaw_right_link": 0, goal_name: 0}
+    for seed in range(100):
+        obs, _ = env.reset(seed=seed)
+        seg = obs["sensor_data"]["endoscope"]["segmentation"][0, ..., 0]
+        for name in seen:
+            seen[name] += int((seg == ids[name]).any().item())
+        param = obs["sensor_param"]["endoscope"]
+        points = [u.agent.tcp_pos, u.goal_pos]
+        if goal_name == "rail":
+            pose = u.rail.pose
+            from rlman_ms.utils.quat import quat_rotate
+
+            points.append(pose.p + quat_rotate(pose.q, u.rail.bbox_corners[None]).reshape(-1, 3))
+            # the whole rail stays in frame
+            mask = seg == ids["rail"]
+            assert not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()), seed
+        uv, depth = project(torch.cat(points), param)
+        assert in_image(uv, depth), (seed, uv)
+    env.close()
+    print(env_id, "resets in which each is visible in the segmentation:", seen)
+    assert seen["jaw_left_link"] == 100 and seen["jaw_right_link"] == 100
+    # Everything is in the frustum every time; the 5 mm target can hide behind the 8.4 mm shaft
+    # (the instrument comes from above, between camera and target) in about 2 % of resets.
+    assert seen[goal_name] >= (98 if goal_name == "target" else 100)
+
+
+def test_grey_wrapper_gives_the_papers_64x64_frame():
+    env = EndoscopeGreyWrapper(make("RlmanReachTarget-v1", obs_mode="rgb"))
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (1, 64, 64, 1) and obs.dtype == torch.uint8
+    assert env.observation_space.contains(obs.numpy())
+    obs2, *_ = env.step(torch.tensor([[1.0, 1.0, 0.0, 1.0]]))
+    assert obs2.float().std() > 1.0 and not torch.equal(obs, obs2)  # the tool moved in the image
+    both = EndoscopeGreyWrapper(make("RlmanReachTarget-v1", obs_mode="rgb"), include_state=True)
+    o, _ = both.reset(seed=0)
+    assert o["image"].shape == (1, 64, 64, 1) and o["state"].ndim == 2
+    with pytest.raises(ValueError, match="rgb"):
+        EndoscopeGreyWrapper(make("RlmanReachTarget-v1", obs_mode="state"))
