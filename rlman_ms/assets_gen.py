@@ -90,7 +90,8 @@ PSM_LINKS = ("psm_rcm", "outer_yaw_link", "outer_pitch_link", "outer_insertion_l
              "tool_main_link", "tool_wrist_link", "tool_wrist_yaw_link")
 SHAFT_RADIUS = 0.0042
 JAW_LENGTH, JAW_WIDTH, JAW_THICKNESS = 0.0121, 0.0048, 0.0030
-JAW_BEHIND_PIVOT = JAW_LENGTH - kin.TOOL_TIP_LENGTH  # 1.9 mm of each jaw lies behind the pivot
+JAW_GRIP_ANGLE = math.asin(geo.RAIL_POST_RADIUS / kin.TOOL_TIP_LENGTH)
+"""Each jaw's opening when its tip touches a rail post (about 9 degrees)."""
 
 
 def psm_urdf() -> str:
@@ -124,10 +125,17 @@ def psm_urdf() -> str:
         vel = 0.2 if j.prismatic else 2.0
         parts.append(_joint(j.name, kind, parent, child, xyz, _rpy(rot), limits=(j.lower, j.upper, j.effort, vel)))
     # Two jaws pivot on the yaw axis (z6) and reach along y6; opening swings them apart along x6.
-    jaw_centre_y = (kin.TOOL_TIP_LENGTH - JAW_BEHIND_PIVOT) / 2
+    # Like the real LND they close tip first: each grip face is tilted by JAW_GRIP_ANGLE, so the
+    # tips meet when closed and the faces are parallel, flat on a rail post, when closed on it.
+    # (Point contacts at the tips alone would make a hinge the rail swings about.)
+    tip = np.array([0.0, kin.TOOL_TIP_LENGTH])
     for name, side, axis_sign in (("jaw_left", -1, 1), ("jaw_right", 1, -1)):
-        shapes = [("box", (JAW_THICKNESS, JAW_LENGTH, JAW_WIDTH), (side * JAW_THICKNESS / 2, jaw_centre_y, 0), (0, 0, 0), True)]
-        parts.append(_link(f"{name}_link", 0.002, (2.5e-8, 5e-9, 2.5e-8), (side * JAW_THICKNESS / 2, jaw_centre_y, 0), shapes, material="jaw"))
+        along = np.array([-side * math.sin(JAW_GRIP_ANGLE), math.cos(JAW_GRIP_ANGLE)])  # face, towards the tip
+        outward = np.array([side * math.cos(JAW_GRIP_ANGLE), math.sin(JAW_GRIP_ANGLE)])
+        centre = tip - along * JAW_LENGTH / 2 + outward * JAW_THICKNESS / 2
+        xyz = (centre[0], centre[1], 0.0)
+        shapes = [("box", (JAW_THICKNESS, JAW_LENGTH, JAW_WIDTH), xyz, (0, 0, side * JAW_GRIP_ANGLE), True)]
+        parts.append(_link(f"{name}_link", 0.002, (2.5e-8, 5e-9, 2.5e-8), xyz, shapes, material="jaw"))
         parts.append(_joint(name, "revolute", "tool_wrist_yaw_link", f"{name}_link", (0, 0, 0), (0, 0, 0), axis=(0, 0, axis_sign),
                             limits=(0.0, kin.JAW_LIMIT, kin.JAW_EFFORT, 4.0)))
     parts.append(_link("tcp", 0, (0, 0, 0)))

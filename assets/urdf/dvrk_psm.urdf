@@ -74,9 +74,9 @@
     <limit lower="-1.396" upper="1.396" effort="0.2" velocity="2"/>
   </joint>
   <link name="jaw_left_link">
-    <inertial><origin xyz="-0.0015 0.00415 0" rpy="0 0 0"/><mass value="0.002"/><inertia ixx="2.5e-08" ixy="0" ixz="0" iyy="5e-09" iyz="0" izz="2.5e-08"/></inertial>
-    <visual><origin xyz="-0.0015 0.00415 0" rpy="0 0 0"/><geometry><box size="0.003 0.0121 0.0048"/></geometry><material name="jaw"/></visual>
-    <collision><origin xyz="-0.0015 0.00415 0" rpy="0 0 0"/><geometry><box size="0.003 0.0121 0.0048"/></geometry></collision>
+    <inertial><origin xyz="-0.00243045023 0.00446019062 0" rpy="0 0 0"/><mass value="0.002"/><inertia ixx="2.5e-08" ixy="0" ixz="0" iyy="5e-09" iyz="0" izz="2.5e-08"/></inertial>
+    <visual><origin xyz="-0.00243045023 0.00446019062 0" rpy="0 0 -0.157513266"/><geometry><box size="0.003 0.0121 0.0048"/></geometry><material name="jaw"/></visual>
+    <collision><origin xyz="-0.00243045023 0.00446019062 0" rpy="0 0 -0.157513266"/><geometry><box size="0.003 0.0121 0.0048"/></geometry></collision>
   </link>
   <joint name="jaw_left" type="revolute">
     <parent link="tool_wrist_yaw_link"/>
@@ -86,9 +86,9 @@
     <limit lower="0" upper="0.523598776" effort="0.16" velocity="4"/>
   </joint>
   <link name="jaw_right_link">
-    <inertial><origin xyz="0.0015 0.00415 0" rpy="0 0 0"/><mass value="0.002"/><inertia ixx="2.5e-08" ixy="0" ixz="0" iyy="5e-09" iyz="0" izz="2.5e-08"/></inertial>
-    <visual><origin xyz="0.0015 0.00415 0" rpy="0 0 0"/><geometry><box size="0.003 0.0121 0.0048"/></geometry><material name="jaw"/></visual>
-    <collision><origin xyz="0.0015 0.00415 0" rpy="0 0 0"/><geometry><box size="0.003 0.0121 0.0048"/></geometry></collision>
+    <inertial><origin xyz="0.00243045023 0.00446019062 0" rpy="0 0 0"/><mass value="0.002"/><inertia ixx="2.5e-08" ixy="0" ixz="0" iyy="5e-09" iyz="0" izz="2.5e-08"/></inertial>
+    <visual><origin xyz="0.00243045023 0.00446019062 0" rpy="0 0 0.157513266"/><geometry><box size="0.003 0.0121 0.0048"/></geometry><material name="jaw"/></visual>
+    <collision><origin xyz="0.00243045023 0.00446019062 0" rpy="0 0 0.157513266"/><geometry><box size="0.003 0.0121 0.0048"/></geometry></collision>
   </link>
   <joint name="jaw_right" type="revolute">
     <parent link="tool_wrist_yaw_link"/>

@@ -192,6 +192,29 @@ class RlmanBaseEnv(BaseEnv):
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         return self.compute_dense_reward(obs=obs, action=action, info=info) / self.DENSE_REWARD_SCALE
 
+    # ------------------------------------------------------------------ env state
+    def _get_task_state(self) -> dict:
+        """Task variables that are not in the simulator (goal choices, attachments), (B, D) each."""
+        return {}
+
+    def _set_task_state(self, task: dict, env_idx) -> None:
+        pass
+
+    def get_state_dict(self):
+        # ManiSkill's hook for task information: env states then restore the whole episode.
+        state = super().get_state_dict()
+        task = self._get_task_state()
+        if task:
+            state["task"] = task
+        return state
+
+    def set_state_dict(self, state: dict, env_idx: torch.Tensor = None):
+        task = state.get("task")
+        super().set_state_dict({k: v for k, v in state.items() if k != "task"}, env_idx)
+        if task is not None:
+            idx = slice(None) if env_idx is None else env_idx
+            self._set_task_state({k: torch.as_tensor(v, device=self.device) for k, v in task.items()}, idx)
+
     def reset(self, seed=None, options=None):
         # Also seed gymnasium's env.np_random (BaseEnv keeps its own RNGs and skips it).
         if seed is not None:

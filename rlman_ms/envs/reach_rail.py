@@ -4,67 +4,16 @@ from __future__ import annotations
 
 from typing import Any
 
-import sapien
 import torch
 
 from mani_skill.utils.registration import register_env
-from mani_skill.utils.structs.pose import Pose
 
-from rlman_ms import geometry as geo
-from rlman_ms import randomization as rnd
 from rlman_ms.envs.base import RlmanBaseEnv
-from rlman_ms.objects.rail import PAFRail
+from rlman_ms.envs.rail_base import RailTaskMixin
 
-FIXED_RAIL_XY = (0.015, -0.01)
-FIXED_GRASP_SITE = 3
 TILT_TOLERANCE_DEG = 10.0
 """The tool counts as perpendicular to the table when its axis (along the jaws) is within
 10 degrees of vertical. The shaft itself pivots about the RCM, so only the distal tool can be."""
-
-
-class RailTaskMixin:
-    """The rail, its placement from the randomisation variables and its state terms; shared by
-    every rail task."""
-
-    def _load_rail(self):
-        self.rail = PAFRail(self.scene, name="rail", initial_pose=sapien.Pose(p=[*FIXED_RAIL_XY, 0.0]))
-        self.grasp_site_idx = torch.full((self.num_envs,), FIXED_GRASP_SITE, dtype=torch.long, device=self.device)
-
-    def _place_rail(self, env_idx: torch.Tensor):
-        u = self._episode_uniforms
-        b = len(env_idx)
-        with torch.device(self.device):
-            if "rail_pos" in self.randomized:
-                xy = self.sample_table_point(u["rail_pos"])
-            else:
-                xy = torch.tensor(FIXED_RAIL_XY).expand(b, 2)
-            if "rail_orientation" in self.randomized:
-                q = rnd.sample_rail_orientation(u["rail_orientation"])
-                z = self.rail.rest_height(q)  # lifted clear of the table; it settles under physics
-            else:
-                q = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(b, 4)
-                z = torch.full((b,), geo.TABLE_TOP_Z + 1e-4)
-            self.rail.actor.set_pose(Pose.create_from_pq(torch.cat([xy, z[:, None]], dim=1), q))
-            self.rail.actor.set_linear_velocity(torch.zeros(b, 3))
-            self.rail.actor.set_angular_velocity(torch.zeros(b, 3))
-            if "grasp_site" in self.randomized:
-                site = (u["grasp_site"][:, 0] * geo.RAIL_NUM_SITES).long().clamp_max(geo.RAIL_NUM_SITES - 1)
-            else:
-                site = torch.full((b,), FIXED_GRASP_SITE, dtype=torch.long)
-            self.grasp_site_idx[env_idx] = site
-
-    @property
-    def grasp_site_pos(self) -> torch.Tensor:
-        """(B, 3) world position of this episode's grasp site."""
-        return self.rail.grasp_site_position(self.grasp_site_idx)
-
-    def _rail_obs(self, info: dict):
-        pose = self.rail.pose
-        return dict(
-            rail_pos=self.normalize_pos(pose.p),
-            rail_quat=pose.q,
-            grasp_site_pos=self.normalize_pos(info["grasp_site_pos"]),
-        )
 
 
 @register_env("RlmanReachRail-v1", max_episode_steps=100)

@@ -1,0 +1,102 @@
+"""RlmanPickPlaceRail-v1: pick the rail at the episode's grasp site and carry that site to a
+target."""
+from __future__ import annotations
+
+from typing import Any
+
+import sapien
+import torch
+
+from mani_skill.utils.building import actors
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+
+from rlman_ms import geometry as geo
+from rlman_ms.envs.rail_base import GRASP_SENSOR_RANGE, RlmanRailGraspEnv
+
+FIXED_TARGET_POS = (-0.02, 0.025, 0.04)
+
+
+@register_env("RlmanPickPlaceRail-v1", max_episode_steps=100)
+class RlmanPickPlaceRailEnv(RlmanRailGraspEnv):
+    """**Task:** grasp the rail at the episode's grasp site and bring that site to the target
+    (a 5 mm green sphere, visual only).
+
+    **Randomisations** (`randomization`, default `["grasp_site", "rail_pos", "target"]`, the
+    paper's E4): any of `grasp_site`, `rail_pos`, `rail_orientation`, `tool_pos`, `target`;
+    presets E1..E6 are the paper's Table 2.
+
+    **Success:** grasped at the chosen site (site within 4 mm of the jaw-tip point) and the site
+    within `success_threshold` (3 mm) of the target. **Fail:** the rail left the table.
+
+    **Rewards:** sparse 0 / -1. dense, staged (max 5): reach 1 - tanh(d_site / 2 cm), +1 grasped
+    at the site, + 2 (1 - tanh(d_target / 5 cm)) while grasped, 5 on success; normalized = / 5.
+    """
+
+    TASK_VARIABLES = ("grasp_site", "rail_pos", "rail_orientation", "tool_pos", "target")
+    DEFAULT_RANDOMIZATION = ("grasp_site", "rail_pos", "target")
+    DENSE_REWARD_SCALE = 5.0
+
+    def _load_scene(self, options: dict):
+        super()._load_scene(options)
+        self.target = actors.build_sphere(
+            self.scene, radius=geo.TARGET_RADIUS, color=[0.1, 0.8, 0.2, 1], name="target",
+            body_type="kinematic", add_collision=False, initial_pose=sapien.Pose(p=FIXED_TARGET_POS),
+        )
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        super()._initialize_episode(env_idx, options)
+        self._place_rail(env_idx)
+        self._place_target(env_idx)
+
+    def _place_target(self, env_idx: torch.Tensor):
+        b = len(env_idx)
+        with torch.device(self.device):
+            if "target" in self.randomized:
+                goal = self.sample_point(self._episode_uniforms["target"])
+            else:
+                goal = torch.tensor(FIXED_TARGET_POS).expand(b, 3)
+            self.target.set_pose(Pose.create_from_pq(goal))
+
+    @property
+    def goal_pos(self) -> torch.Tensor:
+        return self.target.pose.p
+
+    def evaluate(self):
+        site = self.grasp_site_pos
+        goal = self.goal_pos
+        tool_to_site = torch.linalg.norm(site - self.agent.tcp_pos, dim=1)
+        site_to_target = torch.linalg.norm(goal - site, dim=1)
+        grasped = self.is_grasped()
+        at_site = grasped & (tool_to_site < GRASP_SENSOR_RANGE)
+        return dict(
+            success=at_site & (site_to_target < self.success_threshold),
+            fail=self._rail_off_table(),
+            is_grasped=grasped,
+            grasped_at_site=at_site,
+            grasp_site_pos=site,
+            tool_to_site_dist=tool_to_site,
+            site_to_target_dist=site_to_target,
+            tool_to_goal_dist=torch.linalg.norm(goal - self.agent.tcp_pos, dim=1),
+            jaw_opening=self.agent.jaw_opening,
+            rail_tilt_deg=self.rail.tilt_deg(),
+            tool_tilt_deg=self.tool_tilt_deg,
+        )
+
+    def _get_obs_extra(self, info: dict):
+        obs = super()._get_obs_extra(info)
+        obs["is_grasped"] = info["is_grasped"].float()[:, None]
+        obs["goal_pos"] = self.normalize_pos(self.goal_pos)
+        if "state" in self.obs_mode:
+            obs.update(self._rail_obs(info))
+            obs.update(
+                tcp_to_site=(info["grasp_site_pos"] - self.agent.tcp_pos) / self.workspace_half_size,
+                site_to_goal=(self.goal_pos - info["grasp_site_pos"]) / self.workspace_half_size,
+            )
+        return obs
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        reward = 1 - torch.tanh(info["tool_to_site_dist"] / 0.02)
+        at_site = info["grasped_at_site"].float()
+        reward = reward + at_site + 2 * at_site * (1 - torch.tanh(info["site_to_target_dist"] / 0.05))
+        return torch.where(info["success"], torch.full_like(reward, 5.0), reward)
