@@ -27,15 +27,27 @@ class ReachExpert:
 class PickPlaceExpert:
     """Approach above the episode's grasp site, descend with the jaws open, close, then carry
     the site to the goal (PickPlaceRail) or lift it (PickRail). Each step's phase follows from
-    the current errors, so a lost grasp is simply retried."""
+    the current errors, so a lost grasp is simply retried. Where the env has obstacles
+    (env.travel_height), it crosses above them: rise, move across, descend."""
 
     hover = 0.012  # approach height above the site: clears the rail's posts and spine
-    lateral_tol = 0.0008
+    lateral_tol = 0.0016
     close_tol = 0.0008
     lift = 0.02
 
     def __init__(self, carry: bool):
         self.carry = carry
+
+    @staticmethod
+    def _via(pos, goal, cross_z, lateral_tol):
+        """Next waypoint from pos to goal through height cross_z: rise, cross, then descend."""
+        lateral = torch.linalg.norm((goal - pos)[:, :2], dim=1)
+        far = lateral > lateral_tol
+        rise = far & (pos[:, 2] < cross_z - 0.002)
+        above_goal = torch.cat([goal[:, :2], torch.maximum(cross_z, goal[:, 2])[:, None]], dim=1)
+        up = torch.cat([pos[:, :2], cross_z[:, None]], dim=1)
+        wp = torch.where(far[:, None], above_goal, goal)
+        return torch.where(rise[:, None], up, wp)
 
     def __call__(self, env) -> torch.Tensor:
         u = env.unwrapped
@@ -43,21 +55,30 @@ class PickPlaceExpert:
             raise ValueError(f"PickPlaceExpert acts in pd_ee_delta_pos, the env uses {u.control_mode!r}")
         tcp, site = u.agent.tcp_pos, u.grasp_site_pos
         grasped = u.is_grasped() & (torch.linalg.norm(site - tcp, dim=1) < 0.004)
-        to_site = site - tcp
-        lateral = torch.linalg.norm(to_site[:, :2], dim=1)
-        hover = site + torch.tensor([0.0, 0.0, self.hover], device=site.device)
-        # Below the hover height and off to the side: rise first, then cross, then descend.
-        rise = torch.cat([tcp[:, :2], hover[:, 2:]], dim=1)
-        low = tcp[:, 2] < hover[:, 2] - 0.002
-        approach_goal = torch.where((low & (lateral > 0.003))[:, None], rise, hover)
-        approach_goal = torch.where((lateral <= self.lateral_tol * 2)[:, None], site, approach_goal)
-        near = torch.linalg.norm(to_site, dim=1) <= self.close_tol
+        obstacles = hasattr(u, "travel_height")
+        # Approach: to the hover point above the site (over the obstacles if any), then down.
+        hover_z = site[:, 2] + self.hover
+        cross_z = torch.maximum(hover_z, u.travel_height(torch.zeros_like(grasped))) if obstacles else hover_z
+        lateral = torch.linalg.norm((site - tcp)[:, :2], dim=1)
+        if obstacles:
+            approach = self._via(tcp, site, cross_z, self.lateral_tol)
+        else:
+            hover = torch.cat([site[:, :2], hover_z[:, None]], dim=1)
+            rise = torch.cat([tcp[:, :2], hover_z[:, None]], dim=1)
+            approach = torch.where(((tcp[:, 2] < hover_z - 0.002) & (lateral > 0.003))[:, None], rise, hover)
+            approach = torch.where((lateral <= self.lateral_tol)[:, None], site, approach)
+        near = torch.linalg.norm(site - tcp, dim=1) <= self.close_tol
+        # Carry: the site to the goal (over the obstacles if any), or straight up.
         if self.carry:
-            carry_delta = u.goal_pos - site
+            goal = u.goal_pos
+            if obstacles:
+                carry_delta = self._via(site, goal, u.travel_height(torch.ones_like(grasped)), 0.002) - site
+            else:
+                carry_delta = goal - site
         else:
             carry_delta = torch.zeros_like(site)
             carry_delta[:, 2] = self.lift
-        delta = torch.where(grasped[:, None], carry_delta, approach_goal - tcp)
+        delta = torch.where(grasped[:, None], carry_delta, approach - tcp)
         delta = torch.where((near & ~grasped)[:, None], torch.zeros_like(delta), delta)
         arm = straight_step(delta, u.step_size)
         jaw = torch.where(grasped | near, -1.0, 1.0)[:, None]
@@ -69,6 +90,7 @@ EXPERTS = {
     "RlmanReachRail-v1": ReachExpert,
     "RlmanPickRail-v1": lambda: PickPlaceExpert(carry=False),
     "RlmanPickPlaceRail-v1": lambda: PickPlaceExpert(carry=True),
+    "RlmanPickPlaceRailObstacles-v1": lambda: PickPlaceExpert(carry=True),
 }
 
 

@@ -1,0 +1,259 @@
+"""RlmanPickPlaceRailObstacles-v1: pick-and-place among three cuboid obstacles standing for
+anatomy, whose centroids and volumes are context in the state (the paper's context experiment)."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import sapien
+import torch
+
+from mani_skill.utils.building import actors
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+
+from rlman_ms import geometry as geo
+from rlman_ms.envs.pick_place_rail import RlmanPickPlaceRailEnv
+from rlman_ms.utils.quat import quat_rotate
+
+OBSTACLE_SIDES = ((0.030, 0.030, 0.030), (0.010, 0.020, 0.040), (0.040, 0.010, 0.010))
+"""Reference sides l0 (x, y, z) of the old scene's three obstacles, metres."""
+SIDE_JITTER = 0.002
+"""Each side is re-drawn uniformly in l0 +- 2 mm at every reset."""
+CANDIDATES = 64
+"""Placement candidates tried per obstacle (batched); the first valid one is used."""
+CLEARANCE = 0.006
+"""Obstacles keep this far from the rail, the tool and the placed rail at reset."""
+TILTED_RAIL_CLEARANCE = 0.014
+"""A tilted rail's predicted resting footprint is within about 6.5 mm of where it lands."""
+CONTACT_MARGIN = 0.0005
+"""A tool or rail surface closer than this to an obstacle counts as a collision."""
+PARK_POS = (0.0, 0.35, -0.5)
+"""Where an obstacle with no valid placement goes (below the scene; rare)."""
+# Corner signs of the 8 pieces that tile each obstacle.
+_CORNERS = torch.tensor([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=torch.float32)
+
+
+def _points_to_aabb_dist(points: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """Distance from points (B, N, 3) to axis-aligned boxes (B, K, 3): (B, N, K); 0 inside."""
+    p = points[:, :, None, :]
+    gap = torch.maximum(lo[:, None] - p, p - hi[:, None]).clamp_min(0.0)
+    return torch.linalg.norm(gap, dim=-1)
+
+
+def _obb_aabb_overlap(centre, axes, half, lo, hi, margin) -> torch.Tensor:
+    """Separating-axis test of oriented boxes (B, 3), (B, 3, 3) columns, (3,) against AABBs
+    (B, K, 3) grown by margin: (B, K) True where they overlap."""
+    b_c = (lo + hi) / 2
+    b_h = (hi - lo) / 2 + margin
+    t = b_c - centre[:, None, :]  # (B, K, 3)
+    a_axes = axes.transpose(1, 2)  # rows = rail axes, (B, 3, 3)
+    eye = torch.eye(3, device=centre.device).expand_as(a_axes)
+    cand = [a_axes[:, i] for i in range(3)] + [eye[:, i] for i in range(3)]
+    cand += [torch.linalg.cross(a_axes[:, i], eye[:, j], dim=-1) for i in range(3) for j in range(3)]
+    overlap = torch.ones(lo.shape[:2], dtype=torch.bool, device=lo.device)
+    for L in cand:
+        n = torch.linalg.norm(L, dim=-1, keepdim=True)
+        L = torch.where(n > 1e-6, L / n.clamp_min(1e-6), L)
+        ra = (half[None, :] * (a_axes @ L[:, :, None]).squeeze(-1).abs()).sum(-1)  # (B,)
+        rb = (b_h * L[:, None, :].abs()).sum(-1)  # (B, K)
+        dist = (t * L[:, None, :]).sum(-1).abs()
+        valid = n.squeeze(-1) > 1e-6
+        overlap &= ~(valid[:, None] & (dist > ra[:, None] + rb))
+    return overlap
+
+
+@register_env("RlmanPickPlaceRailObstacles-v1", max_episode_steps=100)
+class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
+    """**Task:** PickPlaceRail with three cuboid obstacles (old-scene sides 30x30x30, 10x20x40 and
+    40x10x10 mm, each side re-drawn in l0 +- 2 mm every reset), placed near the carry path
+    between the rail and the target, never overlapping the rail, the tool, the target or the
+    rail's footprint when placed at the target. Each obstacle is tiled exactly by 8 kinematic
+    boxes, so what is rendered, what collides and the state's centroid and volume agree.
+
+    **State** adds per obstacle its centroid (normalised like positions) and volume / omega^3.
+
+    **Fail:** a contact (within 0.5 mm) of the tool (shaft, wrist, jaws) or the rail with an
+    obstacle, which ends the episode, or the rail leaving the table.
+
+    **Randomisations:** as RlmanPickPlaceRail-v1 (default grasp_site, rail_pos, target); the
+    obstacle sizes and placements are drawn at every reset.
+    """
+
+    def _load_scene(self, options: dict):
+        super()._load_scene(options)
+        self.obstacle_pieces = []
+        colors = ([0.8, 0.45, 0.35, 1], [0.75, 0.6, 0.3, 1], [0.6, 0.4, 0.55, 1])
+        for k, l0 in enumerate(OBSTACLE_SIDES):
+            piece_half = [(s - SIDE_JITTER) / 2 for s in l0]
+            pieces = [
+                actors.build_box(self.scene, half_sizes=piece_half, color=colors[k], name=f"obstacle_{k}_{i}",
+                                 body_type="kinematic", initial_pose=sapien.Pose(p=PARK_POS))
+                for i in range(8)
+            ]
+            self.obstacle_pieces.append(pieces)
+        dev = self.device
+        self._piece_half = torch.tensor([[(s - SIDE_JITTER) / 2 for s in l0] for l0 in OBSTACLE_SIDES], device=dev)
+        self.obstacle_size = torch.tensor(OBSTACLE_SIDES, device=dev).expand(self.num_envs, -1, -1).clone()
+        self.obstacle_centre = torch.tensor(PARK_POS, device=dev).expand(self.num_envs, 3, 3).clone()
+
+    def _draw_uniforms(self, env_idx):
+        u = super()._draw_uniforms(env_idx)
+        # obstacle sides (9) and placement candidates (3 obstacles x CANDIDATES x 2)
+        extra = self._batched_episode_rng[env_idx].uniform(size=9 + 3 * CANDIDATES * 2)
+        extra = torch.as_tensor(np.asarray(extra).reshape(len(env_idx), -1), dtype=torch.float32, device=self.device)
+        u["obstacle_sides"] = extra[:, :9].reshape(-1, 3, 3)
+        u["obstacle_place"] = extra[:, 9:].reshape(-1, 3, CANDIDATES, 2)
+        return u
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        super()._initialize_episode(env_idx, options)
+        self._place_obstacles(env_idx)
+
+    # ------------------------------------------------------------------ placement
+    def _rail_box(self, pose: Pose):
+        """Centre (B, 3), axes (B, 3, 3) and half sizes (3,) of the rail's bounding box."""
+        half = torch.tensor([geo.RAIL_WIDTH / 2, geo.RAIL_LENGTH / 2, geo.RAIL_HEIGHT / 2], device=self.device)
+        centre = pose.p + quat_rotate(pose.q, torch.tensor([0.0, 0.0, geo.RAIL_HEIGHT / 2], device=self.device).expand_as(pose.p))
+        eye = torch.eye(3, device=self.device)
+        axes = torch.stack([quat_rotate(pose.q, eye[i].expand_as(pose.p)) for i in range(3)], dim=-1)
+        return centre, axes, half
+
+    def _predicted_rest_pose(self, p: torch.Tensor, q: torch.Tensor) -> Pose:
+        """Where a rail released at (p, q) comes to rest: a lifted, tilted rail falls flat at
+        about the same place, with its length along the table projection of its y axis
+        (seen within about 2 mm; CLEARANCE covers the rest)."""
+        y_axis = quat_rotate(q, torch.tensor([0.0, 1.0, 0.0], device=q.device).expand_as(p))
+        yaw = torch.atan2(-y_axis[:, 0], y_axis[:, 1])
+        flat_q = torch.stack([torch.cos(yaw / 2), torch.zeros_like(yaw), torch.zeros_like(yaw), torch.sin(yaw / 2)], dim=1)
+        rest_p = torch.cat([p[:, :2], torch.full_like(p[:, :1], geo.TABLE_TOP_Z)], dim=1)
+        return Pose.create_from_pq(rest_p, flat_q)
+
+    def _tool_points(self, tcp: torch.Tensor, wrist: torch.Tensor, shaft_len: float = 0.07, step: float = 0.002):
+        """Sample points along the tool (jaws to wrist, then up the shaft towards the RCM), with
+        their radii: (B, N, 3), (N,)."""
+        rcm = torch.as_tensor(geo.RCM_POS, dtype=tcp.dtype, device=tcp.device)
+        up = rcm - wrist
+        up = up / torch.linalg.norm(up, dim=-1, keepdim=True)
+        t_jaw = torch.linspace(0.0, 1.0, 6, device=tcp.device)
+        jaw = tcp[:, None] + (wrist - tcp)[:, None] * t_jaw[None, :, None]
+        s = torch.arange(0.0, shaft_len, step, device=tcp.device)
+        shaft = wrist[:, None] + up[:, None] * s[None, :, None]
+        radii = torch.cat([torch.full((6,), 0.003, device=tcp.device), torch.full((len(s),), 0.0042, device=tcp.device)])
+        return torch.cat([jaw, shaft], dim=1), radii
+
+    def _place_obstacles(self, env_idx: torch.Tensor):
+        u = self._episode_uniforms
+        b = len(env_idx)
+        dev = self.device
+        l0 = torch.tensor(OBSTACLE_SIDES, device=dev)
+        sizes = l0 + (2 * u["obstacle_sides"] - 1) * SIDE_JITTER  # (b, 3, 3)
+        rail_pose = self.rail.pose  # all envs; index below
+        rest = self._predicted_rest_pose(rail_pose.p[env_idx], rail_pose.q[env_idx])
+        rail_c, rail_axes, rail_half = self._rail_box(rest)
+        offsets = self.rail.site_offsets[self.grasp_site_idx[env_idx]]
+        site = rest.p + quat_rotate(rest.q, offsets)
+        goal = self.target.pose.p[env_idx]
+        placed_c = rail_c + (goal - site)  # the rail's box when its site is at the target
+        sweep_half = rail_half.clone()
+        sweep_half[2] += 0.05
+        sweep_up = rail_axes[:, :, 2] * 0.05  # the box grown 10 cm along the rail's up axis, centred 5 cm higher
+        tcp = self.agent.tcp_pos[env_idx]
+        wrist = self.agent.robot.links_map["tool_wrist_link"].pose.p[env_idx]
+        # The tool where it starts, and pointing down at the pickup and at the placing pose.
+        above = torch.tensor([0.0, 0.0, 0.0193], device=dev)
+        tool_pts, tool_r = zip(*(self._tool_points(t, w) for t, w in ((tcp, wrist), (site, site + above), (goal, goal + above))))
+        tool_pts, tool_r = torch.cat(tool_pts, dim=1), torch.cat(tool_r)
+        # Candidates near the carry path: a fraction along it, and a sideways offset.
+        start_xy, end_xy = rail_c[:, :2], goal[:, :2]
+        path = end_xy - start_xy
+        side = torch.stack([-path[:, 1], path[:, 0]], dim=1) / torch.linalg.norm(path, dim=1, keepdim=True).clamp_min(1e-6)
+        centres = torch.tensor(PARK_POS, device=dev).expand(b, 3, 3).clone()
+        placed_lo, placed_hi = [], []
+        for k in range(3):
+            cand = u["obstacle_place"][:, k]  # (b, C, 2)
+            frac = -0.1 + 1.2 * cand[..., 0]
+            off = (2 * cand[..., 1] - 1) * 0.06
+            xy = start_xy[:, None] + path[:, None] * frac[..., None] + side[:, None] * off[..., None]
+            # The last quarter of the candidates: anywhere within 9 cm of p_home, a fallback
+            # for crowded episodes (a long rail lying along a short path).
+            wide = (2 * cand[:, -CANDIDATES // 4:] - 1) * 0.09 + torch.as_tensor(geo.HOME_POS[:2], dtype=xy.dtype, device=dev)
+            xy = torch.cat([xy[:, : CANDIDATES - CANDIDATES // 4], wide], dim=1)
+            half = sizes[:, k] / 2
+            c = torch.cat([xy, half[:, None, 2:3].expand(-1, CANDIDATES, 1) + geo.TABLE_TOP_Z], dim=-1)  # (b, C, 3)
+            lo, hi = c - half[:, None], c + half[:, None]
+            rail_clear = TILTED_RAIL_CLEARANCE if "rail_orientation" in self.randomized else CLEARANCE
+            ok = ~_obb_aabb_overlap(rail_c, rail_axes, rail_half, lo, hi, rail_clear)
+            # the placed rail and the column above it, which it sweeps when lowered there
+            ok &= ~_obb_aabb_overlap(placed_c + sweep_up, rail_axes, sweep_half, lo, hi, rail_clear)
+            ok &= (_points_to_aabb_dist(tool_pts, lo, hi) > tool_r[None, :, None] + CLEARANCE).all(dim=1)
+            ok &= (_points_to_aabb_dist(goal[:, None], lo, hi)[:, 0] > CLEARANCE + geo.TARGET_RADIUS)
+            in_table = (hi[..., :2].abs() < torch.as_tensor(geo.TABLE_HALF_SIZE[:2], device=dev) - 0.005).all(-1)
+            ok &= in_table
+            for plo, phi in zip(placed_lo, placed_hi):  # no overlap with obstacles already placed
+                ok &= ((lo > phi[:, None] + CLEARANCE) | (hi < plo[:, None] - CLEARANCE)).any(-1)
+            first = torch.argmax(ok.int(), dim=1)
+            any_ok = ok.any(dim=1)
+            chosen = c[torch.arange(b, device=dev), first]
+            centres[:, k] = torch.where(any_ok[:, None], chosen, centres[:, k])
+            placed_lo.append(torch.where(any_ok[:, None], chosen - half, torch.full_like(chosen, 1e3)))
+            placed_hi.append(torch.where(any_ok[:, None], chosen + half, torch.full_like(chosen, 1e3)))
+        self.obstacle_size[env_idx] = sizes
+        self.obstacle_centre[env_idx] = centres
+        # Tile each obstacle with its 8 pieces: piece centres at +-(size - piece) / 2.
+        corners = _CORNERS.to(dev)
+        for k, pieces in enumerate(self.obstacle_pieces):
+            offset = (sizes[:, k] / 2 - self._piece_half[k])  # (b, 3)
+            for i, piece in enumerate(pieces):
+                piece.set_pose(Pose.create_from_pq(centres[:, k] + corners[i] * offset))
+
+    # ------------------------------------------------------------------ task
+    @property
+    def obstacle_bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
+        half = self.obstacle_size / 2
+        return self.obstacle_centre - half, self.obstacle_centre + half
+
+    def travel_height(self, carrying: torch.Tensor) -> torch.Tensor:
+        """(B,) tool-tip height that clears every obstacle: 8 mm above the tallest, plus the
+        rail's 7.5 mm below its grasp site when carrying it."""
+        top = (self.obstacle_centre[..., 2] + self.obstacle_size[..., 2] / 2).max(dim=1).values
+        return top + 0.008 + carrying.float() * geo.RAIL_SITE_Z
+
+    def obstacle_contact(self) -> torch.Tensor:
+        """(B,) the tool or the rail touches an obstacle (within CONTACT_MARGIN)."""
+        lo, hi = self.obstacle_bounds
+        wrist = self.agent.robot.links_map["tool_wrist_link"].pose.p
+        pts, radii = self._tool_points(self.agent.tcp_pos, wrist)
+        tool_hit = (_points_to_aabb_dist(pts, lo, hi) <= radii[None, :, None] + CONTACT_MARGIN).any(dim=(1, 2))
+        c, axes, half = self._rail_box(self.rail.pose)
+        rail_hit = _obb_aabb_overlap(c, axes, half, lo, hi, CONTACT_MARGIN).any(dim=1)
+        return tool_hit | rail_hit
+
+    def evaluate(self):
+        info = super().evaluate()
+        collision = self.obstacle_contact()
+        info.update(collision=collision, fail=info["fail"] | collision)
+        info["success"] = info["success"] & ~collision
+        return info
+
+    def _get_obs_extra(self, info: dict):
+        obs = super()._get_obs_extra(info)
+        obs["obstacle_centroid"] = self.normalize_pos(self.obstacle_centre).reshape(self.num_envs, -1)
+        obs["obstacle_volume"] = self.obstacle_size.prod(dim=-1) / self.workspace_half_size ** 3
+        return obs
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        reward = super().compute_dense_reward(obs, action, info)
+        return torch.where(info["collision"], torch.zeros_like(reward), reward)
+
+    def _get_task_state(self) -> dict:
+        state = super()._get_task_state()
+        state.update(obstacle_centre=self.obstacle_centre.reshape(self.num_envs, -1),
+                     obstacle_size=self.obstacle_size.reshape(self.num_envs, -1))
+        return state
+
+    def _set_task_state(self, task: dict, env_idx) -> None:
+        super()._set_task_state(task, env_idx)
+        if "obstacle_centre" in task:
+            self.obstacle_centre[env_idx] = task["obstacle_centre"].reshape(-1, 3, 3).to(self.obstacle_centre)
+            self.obstacle_size[env_idx] = task["obstacle_size"].reshape(-1, 3, 3).to(self.obstacle_size)
