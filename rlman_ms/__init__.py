@@ -5,4 +5,4 @@ __version__ = "0.1.0"
 from rlman_ms.robot.psm import DVRKPSM  # noqa: F401  (registers the agent)
 from rlman_ms import envs  # noqa: F401  (registers the tasks)
 
-ENV_IDS = ("RlmanReachTarget-v1", "RlmanReachRail-v1", "RlmanPickRail-v1", "RlmanPickPlaceRail-v1", "RlmanPickPlaceRailObstacles-v1")
+ENV_IDS = ("RlmanReachTarget-v1", "RlmanReachRail-v1", "RlmanPickRail-v1", "RlmanPickPlaceRail-v1", "RlmanRetrieveRailKidney-v1", "RlmanPickPlaceRailObstacles-v1")

@@ -4,6 +4,8 @@ Each expert is a callable: expert(env) -> action tensor (num_envs, action_dim), 
 the env's current state (errors, not timers)."""
 from __future__ import annotations
 
+import math
+
 import torch
 
 
@@ -85,12 +87,93 @@ class PickPlaceExpert:
         return torch.cat([arm, jaw], dim=1)
 
 
+class KidneyExpert:
+    """RetrieveRailKidney in pd_ee_delta_pose: grasp the rail as PickPlaceExpert does, lift it
+    over the kidney, turn it so its base faces the surface (base up-axis onto the site's
+    normal), bring the base above the site along the normal, then down onto it."""
+
+    standoff = 0.012  # pre-place point along the surface normal
+    clearance = 0.015  # crossing height above the kidney's top, for the rail's base
+
+    def __init__(self):
+        self.pick = PickPlaceExpert(carry=False)
+
+    def __call__(self, env) -> torch.Tensor:
+        from rlman_ms.utils.quat import quat_z_axis
+
+        u = env.unwrapped
+        if u.control_mode != "pd_ee_delta_pose":
+            raise ValueError(f"KidneyExpert acts in pd_ee_delta_pose, the env uses {u.control_mode!r}")
+        tcp, site = u.agent.tcp_pos, u.grasp_site_pos
+        grasped = u.is_grasped() & (torch.linalg.norm(site - tcp, dim=1) < 0.004)
+        # Before the grasp: the pick expert's position steps, no rotation.
+        pick = self._pick_action(env)
+        # After: rotate the rail's up axis onto the normal and carry the base to the site.
+        target_p, target_n = u.target_site
+        rail = u.rail.pose
+        up = quat_z_axis(rail.q)
+        axis = torch.linalg.cross(up, target_n, dim=-1)
+        sin = torch.linalg.norm(axis, dim=1, keepdim=True)
+        angle = torch.atan2(sin, (up * target_n).sum(-1, keepdim=True))
+        rotvec = axis / sin.clamp_min(1e-9) * angle
+        base = rail.p
+        pre = target_p + target_n * self.standoff
+        aligned = angle[:, 0] < math.radians(2.0)
+        at_pre = torch.linalg.norm(base - pre, dim=1) < 0.0015
+        place = target_p + target_n * 0.0005
+        cross_z = u.kidney_top + self.clearance
+        via = PickPlaceExpert._via(base, pre, cross_z, 0.003)
+        goal = torch.where((aligned & at_pre)[:, None] | self._on_final(u, base, target_p, target_n)[:, None], place, via)
+        # The tool turns about the tcp, which carries the base around it: compensate.
+        rot_step = rotvec * (0.1 / torch.linalg.norm(rotvec, dim=1, keepdim=True).clamp_min(0.1))  # <= 0.1 rad
+        swing = _rotate_vec(rot_step, base - tcp) - (base - tcp)
+        delta = goal - base - swing
+        arm = straight_step(delta, u.step_size)
+        rot = rot_step / 0.1
+        carry = torch.cat([arm, rot, -torch.ones(arm.shape[0], 1, device=arm.device)], dim=1)
+        return torch.where(grasped[:, None], carry, pick)
+
+    @staticmethod
+    def _on_final(u, base, target_p, target_n):
+        """Already on the final approach: within the standoff, along the normal."""
+        rel = base - target_p
+        along = (rel * target_n).sum(-1)
+        across = torch.linalg.norm(rel - along[:, None] * target_n, dim=1)
+        return (along < KidneyExpert.standoff + 0.001) & (across < 0.0015)
+
+    def _pick_action(self, env):
+        """The approach-and-close part of PickPlaceExpert, as a 7-D pose action."""
+        u = env.unwrapped
+        tcp, site = u.agent.tcp_pos, u.grasp_site_pos
+        pe = self.pick
+        hover_z = site[:, 2] + pe.hover
+        lateral = torch.linalg.norm((site - tcp)[:, :2], dim=1)
+        hover = torch.cat([site[:, :2], hover_z[:, None]], dim=1)
+        rise = torch.cat([tcp[:, :2], hover_z[:, None]], dim=1)
+        approach = torch.where(((tcp[:, 2] < hover_z - 0.002) & (lateral > 0.003))[:, None], rise, hover)
+        approach = torch.where((lateral <= pe.lateral_tol)[:, None], site, approach)
+        near = torch.linalg.norm(site - tcp, dim=1) <= pe.close_tol
+        delta = torch.where(near[:, None], torch.zeros_like(site), approach - tcp)
+        arm = straight_step(delta, u.step_size)
+        jaw = torch.where(near, -1.0, 1.0)[:, None]
+        return torch.cat([arm, torch.zeros_like(arm), jaw], dim=1)
+
+
+def _rotate_vec(rotvec: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate v (B, 3) by rotation vectors (B, 3) (Rodrigues)."""
+    angle = torch.linalg.norm(rotvec, dim=1, keepdim=True)
+    k = rotvec / angle.clamp_min(1e-12)
+    cos, sin = torch.cos(angle), torch.sin(angle)
+    return v * cos + torch.linalg.cross(k, v, dim=-1) * sin + k * (k * v).sum(-1, keepdim=True) * (1 - cos)
+
+
 EXPERTS = {
     "RlmanReachTarget-v1": ReachExpert,
     "RlmanReachRail-v1": ReachExpert,
     "RlmanPickRail-v1": lambda: PickPlaceExpert(carry=False),
     "RlmanPickPlaceRail-v1": lambda: PickPlaceExpert(carry=True),
     "RlmanPickPlaceRailObstacles-v1": lambda: PickPlaceExpert(carry=True),
+    "RlmanRetrieveRailKidney-v1": KidneyExpert,
 }
 
 

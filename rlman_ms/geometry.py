@@ -85,3 +85,16 @@ def rail_cup_offsets() -> np.ndarray:
 # --- Reach target (facts.md section 2) ---------------------------------------------------
 TARGET_RADIUS = 0.0025
 """The reach target is a 5 mm sphere."""
+
+# --- The kidney (facts.md section 4) ------------------------------------------------------
+KIDNEY_SIZE = np.array([0.054, 0.115, 0.040])
+"""Bounding box (x width, y length, z height above the table) of the generated kidney mesh:
+between the old scene's collision cuboid (40 x 85 x 40 mm) and its visual mesh (54 x 81 x
+138 mm), kept 4 cm tall so its sites stay well below the RCM."""
+KIDNEY_POS = np.array([0.0, 0.03, 0.0])
+"""Nominal position of the kidney's centre on the table (position jitter +- 1 cm)."""
+KIDNEY_SITE_XY = np.array([[0.0, 0.0], [0.0, 0.025], [0.0, -0.025], [0.007, 0.012], [0.006, -0.014]])
+"""(x, y) in the kidney frame of its 5 target sites; z and the normals come from the mesh."""
+KIDNEY_RAIL_START = (0.0, -0.075, 1e-4, 0.7071068, 0.0, 0.0, 0.7071068)
+"""Fixed start pose of the rail in the kidney task: flat on the table in front of the kidney,
+its length along x (xyz, then wxyz)."""
