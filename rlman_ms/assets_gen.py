@@ -179,7 +179,8 @@ def kidney_mesh():
     dent = np.exp(-((y / (0.35 * b)) ** 2)) * np.clip(-v[:, 0], 0, None) ** 2
     x = x + 0.45 * a * dent  # the hilum
     z = np.maximum(z, 0.0)  # flat underside on the table
-    mesh = trimesh.Trimesh(np.stack([x - 0.6 * a / 3, y, z], axis=1), sphere.faces, process=True)
+    x = (x - (x.max() + x.min()) / 2) * geo.KIDNEY_SIZE[0] / (x.max() - x.min())  # centred, 54 mm wide
+    mesh = trimesh.Trimesh(np.stack([x, y, z], axis=1), sphere.faces, process=True)
     mesh.merge_vertices()
     return mesh
 

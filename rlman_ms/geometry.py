@@ -95,6 +95,6 @@ KIDNEY_POS = np.array([0.0, 0.03, 0.0])
 """Nominal position of the kidney's centre on the table (position jitter +- 1 cm)."""
 KIDNEY_SITE_XY = np.array([[0.0, 0.0], [0.0, 0.025], [0.0, -0.025], [0.007, 0.012], [0.006, -0.014]])
 """(x, y) in the kidney frame of its 5 target sites; z and the normals come from the mesh."""
-KIDNEY_RAIL_START = (0.0, -0.075, 1e-4, 0.7071068, 0.0, 0.0, 0.7071068)
+KIDNEY_RAIL_START = (0.0, -0.075, 0.0015, 0.7071068, 0.0, 0.0, 0.7071068)
 """Fixed start pose of the rail in the kidney task: flat on the table in front of the kidney,
 its length along x (xyz, then wxyz)."""

@@ -31,6 +31,10 @@ GRASP_SENSOR_RANGE = 0.004
 CONTACT_FORCE_THRESHOLD = 1e-3
 """Newtons of jaw-on-rail force that count as touching (physical mode)."""
 FIXED_RAIL_XY = (0.015, -0.01)
+RAIL_DROP = 0.0015
+"""A flat rail starts this far above the table and settles in the first steps: beyond the
+1 mm contact offset, so PhysX keeps no contact cache from the previous episode and the same
+seed gives exactly the same episode."""
 FIXED_GRASP_SITE = 3
 
 
@@ -54,7 +58,7 @@ class RailTaskMixin:
                 z = self.rail.rest_height(q)  # lifted clear of the table; it settles under physics
             else:
                 q = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(b, 4)
-                z = torch.full((b,), geo.TABLE_TOP_Z + 1e-4)
+                z = torch.full((b,), geo.TABLE_TOP_Z + RAIL_DROP)
             pose = Pose.create_from_pq(torch.cat([xy, z[:, None]], dim=1), q) if fixed_pose is None else fixed_pose
             self.rail.actor.set_pose(pose)
             self.rail.actor.set_linear_velocity(torch.zeros(b, 3))
