@@ -1,12 +1,67 @@
-"""Scripted experts, batched over num_envs, acting in each task's default control mode.
+"""Scripted experts, batched over num_envs.
 
 Each expert is a callable: expert(env) -> action tensor (num_envs, action_dim), computed from
-the env's current state (errors, not timers)."""
+the env's current state (errors, not timers). An expert plans in its task's default control
+mode (`expert.control_mode`); in an env running pd_joint_pos it turns that action into the
+joint targets the EE controller would set (the same closed-form IK), which is how the demos
+are recorded."""
 from __future__ import annotations
 
 import math
 
 import torch
+
+
+class Expert:
+    control_mode = "pd_ee_delta_pos"
+
+    def act(self, env) -> torch.Tensor:
+        """The action in self.control_mode."""
+        raise NotImplementedError
+
+    def __call__(self, env) -> torch.Tensor:
+        mode = env.unwrapped.control_mode
+        action = self.act(env)
+        if mode == self.control_mode:
+            return action
+        if mode == "pd_joint_pos":
+            return ee_to_joint_action(env, action, self.control_mode)
+        raise ValueError(f"{type(self).__name__} acts in {self.control_mode!r} or 'pd_joint_pos', the env uses {mode!r}")
+
+
+def ee_to_joint_action(env, action: torch.Tensor, ee_mode: str) -> torch.Tensor:
+    """A pd_ee_delta_pos / pd_ee_delta_pose action -> the pd_joint_pos action (6 joint targets
+    + jaw) that reaches the same target: the step is taken from the current tcp pose, the
+    orientation held (tool pointing down, as every episode starts) or turned as the pose
+    controller turns it (root-aligned), then solved with the closed-form IK."""
+    from mani_skill.utils.geometry.rotation_conversions import euler_angles_to_matrix, matrix_to_quaternion
+
+    from rlman_ms import geometry as geo
+    from rlman_ms.robot import kinematics as kin
+    from rlman_ms.robot.psm import home_qpos
+    from rlman_ms.utils.quat import quat_mul, quat_to_matrix
+
+    u = env.unwrapped
+    agent = u.agent
+    q = agent.robot.get_qpos()[:, :6]
+    tcp = agent.tcp.pose
+    rcm = torch.as_tensor(geo.RCM_POS, dtype=tcp.p.dtype, device=tcp.p.device)
+    step = action[:, :3].clamp(-1, 1) * u.step_size
+    target_p = tcp.p - rcm + step
+    if ee_mode == "pd_ee_delta_pos":
+        home = torch.as_tensor(home_qpos()[None, :6], dtype=torch.float64, device=q.device)
+        rot = kin.tcp_pose_matrix(home)[:, :3, :3].to(q.dtype).expand(q.shape[0], 3, 3)
+    elif ee_mode == "pd_ee_delta_pose":
+        rotvec = action[:, 3:6]
+        norm = torch.linalg.norm(rotvec, dim=1, keepdim=True)
+        # as ManiSkill's PDEEPoseController: scaled by rot_lower (-sigma_rot), so +a turns by -a sigma_rot
+        rotvec = torch.where(norm > 1, rotvec / norm.clamp_min(1e-12), rotvec) * -agent.rot_step_size
+        dq = matrix_to_quaternion(euler_angles_to_matrix(rotvec, "XYZ"))
+        rot = quat_to_matrix(quat_mul(dq, tcp.q))
+    else:
+        raise ValueError(f"cannot convert {ee_mode!r} actions to pd_joint_pos")
+    joints = kin.inverse_kinematics(target_p, rot, q_reference=q).to(action.dtype)
+    return torch.cat([joints, action[:, -1:]], dim=1)
 
 
 def straight_step(delta_pos: torch.Tensor, step_size: float) -> torch.Tensor:
@@ -15,18 +70,16 @@ def straight_step(delta_pos: torch.Tensor, step_size: float) -> torch.Tensor:
     return a / a.abs().max(dim=1, keepdim=True).values.clamp_min(1.0)
 
 
-class ReachExpert:
+class ReachExpert(Expert):
     """Moves the tool tip straight at env.goal_pos with the jaws open (pd_ee_delta_pos)."""
 
-    def __call__(self, env) -> torch.Tensor:
+    def act(self, env) -> torch.Tensor:
         u = env.unwrapped
-        if u.control_mode != "pd_ee_delta_pos":
-            raise ValueError(f"ReachExpert acts in pd_ee_delta_pos, the env uses {u.control_mode!r}")
         arm = straight_step(u.goal_pos - u.agent.tcp_pos, u.step_size)
         return torch.cat([arm, torch.ones(arm.shape[0], 1, device=arm.device)], dim=1)
 
 
-class PickPlaceExpert:
+class PickPlaceExpert(Expert):
     """Approach above the episode's grasp site, descend with the jaws open, close, then carry
     the site to the goal (PickPlaceRail) or lift it (PickRail). Each step's phase follows from
     the current errors, so a lost grasp is simply retried. Where the env has obstacles
@@ -51,10 +104,8 @@ class PickPlaceExpert:
         wp = torch.where(far[:, None], above_goal, goal)
         return torch.where(rise[:, None], up, wp)
 
-    def __call__(self, env) -> torch.Tensor:
+    def act(self, env) -> torch.Tensor:
         u = env.unwrapped
-        if u.control_mode != "pd_ee_delta_pos":
-            raise ValueError(f"PickPlaceExpert acts in pd_ee_delta_pos, the env uses {u.control_mode!r}")
         tcp, site = u.agent.tcp_pos, u.grasp_site_pos
         grasped = u.is_grasped() & (torch.linalg.norm(site - tcp, dim=1) < 0.004)
         obstacles = hasattr(u, "travel_height")
@@ -87,7 +138,7 @@ class PickPlaceExpert:
         return torch.cat([arm, jaw], dim=1)
 
 
-class KidneyExpert:
+class KidneyExpert(Expert):
     """RetrieveRailKidney in pd_ee_delta_pose: grasp the rail as PickPlaceExpert does, lift it
     over the kidney, turn it so its base faces the surface (base up-axis onto the site's
     normal), bring the base above the site along the normal, then down onto it."""
@@ -95,15 +146,15 @@ class KidneyExpert:
     standoff = 0.012  # pre-place point along the surface normal
     clearance = 0.015  # crossing height above the kidney's top, for the rail's base
 
+    control_mode = "pd_ee_delta_pose"
+
     def __init__(self):
         self.pick = PickPlaceExpert(carry=False)
 
-    def __call__(self, env) -> torch.Tensor:
+    def act(self, env) -> torch.Tensor:
         from rlman_ms.utils.quat import quat_z_axis
 
         u = env.unwrapped
-        if u.control_mode != "pd_ee_delta_pose":
-            raise ValueError(f"KidneyExpert acts in pd_ee_delta_pose, the env uses {u.control_mode!r}")
         tcp, site = u.agent.tcp_pos, u.grasp_site_pos
         grasped = u.is_grasped() & (torch.linalg.norm(site - tcp, dim=1) < 0.004)
         # Before the grasp: the pick expert's position steps, no rotation.
@@ -129,7 +180,7 @@ class KidneyExpert:
         swing = _rotate_vec(rot_step, base - tcp) - (base - tcp)
         delta = goal - base - swing
         arm = straight_step(delta, u.step_size)
-        rot = rot_step / 0.1
+        rot = -rot_step / 0.1  # ManiSkill's pose controller turns by -0.1 rad per +1 of action
         carry = torch.cat([arm, rot, -torch.ones(arm.shape[0], 1, device=arm.device)], dim=1)
         return torch.where(grasped[:, None], carry, pick)
 

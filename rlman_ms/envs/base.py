@@ -166,6 +166,15 @@ class RlmanBaseEnv(BaseEnv):
         robot = self.agent.robot
         robot.set_joint_drive_targets(qpos, robot.active_joints, self._active_joint_idx)
 
+    # ------------------------------------------------------------------ goals
+    def achieved_goal(self) -> torch.Tensor:
+        """(B, 3) the point the task brings to its goal (here the tool tip)."""
+        return self.agent.tcp_pos
+
+    def desired_goal(self) -> torch.Tensor:
+        """(B, 3) where achieved_goal must go (goal-conditioned learning, HER)."""
+        return self.goal_pos
+
     # ------------------------------------------------------------------ helpers
     def normalize_pos(self, p: torch.Tensor) -> torch.Tensor:
         """World position -> (p - p_home) / omega, the paper's state normalisation."""

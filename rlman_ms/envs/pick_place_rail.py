@@ -62,6 +62,9 @@ class RlmanPickPlaceRailEnv(RlmanRailGraspEnv):
     def goal_pos(self) -> torch.Tensor:
         return self.target.pose.p
 
+    def achieved_goal(self) -> torch.Tensor:
+        return self.grasp_site_pos
+
     def evaluate(self):
         site = self.grasp_site_pos
         goal = self.goal_pos

@@ -43,24 +43,22 @@ def _points_to_aabb_dist(points: torch.Tensor, lo: torch.Tensor, hi: torch.Tenso
 
 def _obb_aabb_overlap(centre, axes, half, lo, hi, margin) -> torch.Tensor:
     """Separating-axis test of oriented boxes (B, 3), (B, 3, 3) columns, (3,) against AABBs
-    (B, K, 3) grown by margin: (B, K) True where they overlap."""
+    (B, K, 3) grown by margin: (B, K) True where they overlap. All 15 axes at once."""
     b_c = (lo + hi) / 2
     b_h = (hi - lo) / 2 + margin
     t = b_c - centre[:, None, :]  # (B, K, 3)
-    a_axes = axes.transpose(1, 2)  # rows = rail axes, (B, 3, 3)
-    eye = torch.eye(3, device=centre.device).expand_as(a_axes)
-    cand = [a_axes[:, i] for i in range(3)] + [eye[:, i] for i in range(3)]
-    cand += [torch.linalg.cross(a_axes[:, i], eye[:, j], dim=-1) for i in range(3) for j in range(3)]
-    overlap = torch.ones(lo.shape[:2], dtype=torch.bool, device=lo.device)
-    for L in cand:
-        n = torch.linalg.norm(L, dim=-1, keepdim=True)
-        L = torch.where(n > 1e-6, L / n.clamp_min(1e-6), L)
-        ra = (half[None, :] * (a_axes @ L[:, :, None]).squeeze(-1).abs()).sum(-1)  # (B,)
-        rb = (b_h * L[:, None, :].abs()).sum(-1)  # (B, K)
-        dist = (t * L[:, None, :]).sum(-1).abs()
-        valid = n.squeeze(-1) > 1e-6
-        overlap &= ~(valid[:, None] & (dist > ra[:, None] + rb))
-    return overlap
+    a = axes.transpose(1, 2)  # rows = the rail's axes, (B, 3, 3)
+    eye = torch.eye(3, device=centre.device).expand_as(a)
+    cross = torch.linalg.cross(a[:, :, None, :].expand(-1, 3, 3, 3), eye[:, None, :, :].expand(-1, 3, 3, 3), dim=-1)
+    cand = torch.cat([a, eye, cross.reshape(-1, 9, 3)], dim=1)  # (B, 15, 3)
+    n = torch.linalg.norm(cand, dim=-1, keepdim=True)
+    valid = n[..., 0] > 1e-6  # parallel edges give a zero cross product: no axis
+    L = cand / n.clamp_min(1e-6)
+    ra = ((a @ L.transpose(1, 2)).abs() * half[None, :, None]).sum(1)  # (B, 15)
+    rb = (L[:, None, :, :].abs() * b_h[:, :, None, :]).sum(-1)  # (B, K, 15)
+    dist = (t[:, :, None, :] * L[:, None, :, :]).sum(-1).abs()  # (B, K, 15)
+    separated = valid[:, None, :] & (dist > ra[:, None, :] + rb)
+    return ~separated.any(dim=-1)
 
 
 @register_env("RlmanPickPlaceRailObstacles-v1", max_episode_steps=100)

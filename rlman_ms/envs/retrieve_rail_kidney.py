@@ -135,6 +135,9 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
     def goal_pos(self) -> torch.Tensor:
         return self.target_site[0]
 
+    def achieved_goal(self) -> torch.Tensor:
+        return self.rail.pose.p  # the centre of the rail's suction base
+
     def evaluate(self):
         site_p, site_n = self.target_site
         rail = self.rail.pose

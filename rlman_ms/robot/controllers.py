@@ -19,7 +19,7 @@ from mani_skill.agents.controllers.pd_ee_pose import (
     PDEEPoseController,
     PDEEPoseControllerConfig,
 )
-from mani_skill.utils import gym_utils, sapien_utils
+from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs import Pose
 
 from rlman_ms.robot import kinematics as kin
@@ -91,16 +91,6 @@ class PSMEEPosController(_PSMIKMixin, PDEEPosController):
 
 class PSMEEPoseController(_PSMIKMixin, PDEEPoseController):
     config: "PSMEEPoseControllerConfig"
-
-    def _clip_and_scale_action(self, action):
-        # The stock controller scales the rotation by rot_lower, which is negative (-0.1): a +1
-        # action turns the tool backwards, while the replay tool's conversion maps a rotation
-        # linearly onto [rot_lower, rot_upper]. Scale by the positive bound so both agree.
-        pos = gym_utils.clip_and_scale_action(action[:, :3], self.action_space_low[:3], self.action_space_high[:3])
-        rot = action[:, 3:]
-        norm = torch.linalg.norm(rot, dim=1, keepdim=True)
-        rot = torch.where(norm > 1, rot / norm.clamp_min(1e-12), rot)  # clipped by norm, as stock
-        return torch.hstack([pos, rot * abs(self.config.rot_upper)])
 
 
 @dataclass
