@@ -64,10 +64,17 @@ def ee_to_joint_action(env, action: torch.Tensor, ee_mode: str) -> torch.Tensor:
     return torch.cat([joints, action[:, -1:]], dim=1)
 
 
+MAX_ACTION = 0.95
+"""Experts keep 5 % below full scale: the replay tool's conversion re-derives each step from
+the lagging current pose, and a step at exactly full scale would come out just past 1 and be
+clipped (then retried)."""
+
+
 def straight_step(delta_pos: torch.Tensor, step_size: float) -> torch.Tensor:
-    """A position action along delta_pos, scaled to fit the [-1, 1] box (direction kept)."""
+    """A position action along delta_pos, scaled to fit the [-MAX_ACTION, MAX_ACTION] box
+    (direction kept)."""
     a = delta_pos / step_size
-    return a / a.abs().max(dim=1, keepdim=True).values.clamp_min(1.0)
+    return a / (a.abs().max(dim=1, keepdim=True).values / MAX_ACTION).clamp_min(1.0)
 
 
 class ReachExpert(Expert):

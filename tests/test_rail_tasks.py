@@ -115,19 +115,23 @@ def _sampled(u):
     return out
 
 
+@pytest.mark.parametrize("env_id", ["RlmanPickPlaceRail-v1", "RlmanPickRail-v1", "RlmanPickPlaceRailObstacles-v1"])
 @pytest.mark.parametrize("preset", list(rnd.PRESETS))
-def test_each_preset_randomises_exactly_its_variables(preset):
-    env = make("RlmanPickPlaceRail-v1", randomization=preset)
+def test_each_preset_randomises_exactly_its_variables(preset, env_id):
+    env = make(env_id, randomization=preset)
     u = env.unwrapped
-    assert u.randomized == frozenset(rnd.PRESETS[preset])
+    applicable = [v for v in rnd.PRESETS[preset] if v in u.TASK_VARIABLES]
+    assert u.randomized == frozenset(applicable)
     samples = []
     for seed in range(12):
         env.reset(seed=seed)
         samples.append(_sampled(u))
     for name in rnd.VARIABLES:
+        if name not in samples[0]:
+            continue
         values = torch.stack([s[name] for s in samples])
         varies = bool((values - values[0]).abs().max() > 1e-5)
-        assert varies == (name in rnd.PRESETS[preset]), (preset, name)
+        assert varies == (name in applicable), (preset, name)
 
 
 @pytest.mark.parametrize("volume", ["full", "train", "test"])

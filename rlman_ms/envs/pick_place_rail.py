@@ -46,7 +46,6 @@ class RlmanPickPlaceRailEnv(RlmanRailGraspEnv):
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         super()._initialize_episode(env_idx, options)
-        self._place_rail(env_idx)
         self._place_target(env_idx)
 
     def _place_target(self, env_idx: torch.Tensor):

@@ -129,6 +129,11 @@ class RlmanRailGraspEnv(RailTaskMixin, RlmanBaseEnv):
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         super()._initialize_episode(env_idx, options)
         self._attached[env_idx] = False
+        self._place_rail(env_idx, fixed_pose=self._rail_start_pose(env_idx))
+
+    def _rail_start_pose(self, env_idx: torch.Tensor) -> Pose | None:
+        """A fixed start pose for the rail, or None to place it from the randomisation."""
+        return None
 
     # ------------------------------------------------------------------ grasping
     def nearest_site(self) -> tuple[torch.Tensor, torch.Tensor]:

@@ -100,8 +100,6 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
         super()._initialize_episode(env_idx, options)
         b = len(env_idx)
         dev = self.device
-        start = torch.tensor(geo.KIDNEY_RAIL_START, device=dev)
-        self._place_rail(env_idx, fixed_pose=Pose.create_from_pq(start[:3].expand(b, 3), start[3:].expand(b, 4)))
         u = self._episode_uniforms
         if "kidney_pose" in self.randomized:
             k = u["kidney_pose"]
@@ -121,6 +119,11 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
         else:
             site = torch.zeros(b, dtype=torch.long, device=dev)
         self.target_idx[env_idx] = site
+
+    def _rail_start_pose(self, env_idx: torch.Tensor) -> Pose:
+        start = torch.tensor(geo.KIDNEY_RAIL_START, device=self.device)
+        b = len(env_idx)
+        return Pose.create_from_pq(start[:3].expand(b, 3), start[3:].expand(b, 4))
 
     # ------------------------------------------------------------------ task
     @property

@@ -79,7 +79,8 @@ class DVRKPSM(BaseAgent):
         arm_pd_joint_pos = PDJointPosControllerConfig(
             self.arm_joint_names, lower=None, upper=None, normalize_action=False, **common
         )
-        delta = np.array([0.05, 0.05, 0.005, 0.1, 0.1, 0.1])
+        # per step: enough for a full sigma tool step anywhere in the workspace (and PD lag)
+        delta = np.array([0.1, 0.1, 0.01, 0.2, 0.2, 0.2])
         arm_pd_joint_delta_pos = PDJointPosControllerConfig(
             self.arm_joint_names, lower=-delta, upper=delta, use_delta=True, **common
         )
