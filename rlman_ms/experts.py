@@ -225,9 +225,24 @@ def _rotate_vec(rotvec: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return v * cos + torch.linalg.cross(k, v, dim=-1) * sin + k * (k * v).sum(-1, keepdim=True) * (1 - cos)
 
 
+class RailReachExpert(PickPlaceExpert):
+    """ReachRail: PickPlaceExpert's approach (above the site, then down onto it), jaws open."""
+
+    def __init__(self):
+        super().__init__(carry=False)
+
+    def act(self, env) -> torch.Tensor:
+        action = super().act(env)
+        u = env.unwrapped
+        done = torch.linalg.norm(u.grasp_site_pos - u.agent.tcp_pos, dim=1) <= self.close_tol
+        action[:, :3] = torch.where(done[:, None], torch.zeros_like(action[:, :3]), action[:, :3])
+        action[:, 3] = 1.0  # never close
+        return action
+
+
 EXPERTS = {
     "RlmanReachTarget-v1": ReachExpert,
-    "RlmanReachRail-v1": ReachExpert,
+    "RlmanReachRail-v1": RailReachExpert,
     "RlmanPickRail-v1": lambda: PickPlaceExpert(carry=False),
     "RlmanPickPlaceRail-v1": lambda: PickPlaceExpert(carry=True),
     "RlmanPickPlaceRailObstacles-v1": lambda: PickPlaceExpert(carry=True),

@@ -25,9 +25,11 @@ DEFAULT_STEP_SIZE = 0.005
 """sigma, metres per axis per step at |action| = 1. 1 mm (old code) cannot cross the 10 cm
 box and return within 100 steps; 5 mm lets the scripted experts finish every episode."""
 SUCCESS_THRESHOLD = 0.003
-MIN_TOOL_DEPTH = 0.05
-"""The tool tip is kept at least 5 cm below the RCM (the dVRK gives Cartesian control only
-once the shaft is well past the RCM, and the reach figures of facts.md hold from 5 cm)."""
+MIN_TOOL_DEPTH = 0.06
+"""Starts and targets keep the tool tip at least 6 cm below the RCM. The wrist-pitch axis sits
+19 mm above the tip, so at 6 cm a point 5 cm to the side in y needs about 50 deg of outer
+pitch, inside its 53 deg limit with the tool pointing down (at 5 cm it would need 56 deg: such
+targets were unreachable). The dVRK also gives Cartesian control only well past the RCM."""
 TARGET_MIN_HEIGHT = 0.015
 """Lowest target height above the table (a carried rail hangs 7.5 mm below its grasp site)."""
 TOOL_START_MIN_HEIGHT = 0.025

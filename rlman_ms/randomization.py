@@ -6,10 +6,11 @@ experiments; a task applies a preset's variables that it has.
 
 Sampling boxes (world frame, metres; p_home = (0, 0, 0.053), omega = workspace_half_size):
 - target: x, y in p_home +- omega; z in [max(0.015, z_home - omega),
-  min(RCM - 0.05, z_home + omega)] = [0.015, 0.0734] at omega = 5 cm. The box is cut below
-  by the table (targets stay above it) and above by the 5 cm minimum tool depth under the RCM.
+  min(RCM - 0.06, z_home + omega)] = [0.015, 0.0634] at omega = 5 cm. The box is cut below
+  by the table (targets stay above it) and above by the 6 cm minimum tool depth under the RCM
+  (geometry.MIN_TOOL_DEPTH: higher corners are out of the PSM's reach).
 - tool_pos (the tool tip's start): the same but z from 0.025 (1 cm above the rail's top):
-  [0.025, 0.0734] at omega = 5 cm.
+  [0.025, 0.0634] at omega = 5 cm.
 - rail_pos: x, y in p_home +- omega; the rail rests on the table (z from its pose).
 Volumes: "full" is the whole box; "test" is the held-out octant x > x_home, y > y_home,
 z > z_home (for the rail, which lies on the table, the quadrant x > x_home, y > y_home);

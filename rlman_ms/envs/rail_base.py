@@ -41,6 +41,9 @@ FIXED_GRASP_SITE = 3
 class RailTaskMixin:
     """The rail, its placement and its state terms."""
 
+    GRASP_SITE_RANGE = (0, geo.RAIL_NUM_SITES)
+    """Sites [lo, hi) a randomised grasp site is drawn from."""
+
     def _load_rail(self):
         self.rail = PAFRail(self.scene, name="rail", initial_pose=sapien.Pose(p=[*FIXED_RAIL_XY, 0.0]))
         self.grasp_site_idx = torch.full((self.num_envs,), FIXED_GRASP_SITE, dtype=torch.long, device=self.device)
@@ -64,7 +67,8 @@ class RailTaskMixin:
             self.rail.actor.set_linear_velocity(torch.zeros(b, 3))
             self.rail.actor.set_angular_velocity(torch.zeros(b, 3))
             if "grasp_site" in self.randomized:
-                site = (u["grasp_site"][:, 0] * geo.RAIL_NUM_SITES).long().clamp_max(geo.RAIL_NUM_SITES - 1)
+                lo, hi = self.GRASP_SITE_RANGE
+                site = lo + (u["grasp_site"][:, 0] * (hi - lo)).long().clamp_max(hi - lo - 1)
             else:
                 site = torch.full((b,), FIXED_GRASP_SITE, dtype=torch.long)
             self.grasp_site_idx[env_idx] = site
@@ -81,6 +85,10 @@ class RailTaskMixin:
             rail_quat=pose.q,
             grasp_site_pos=self.normalize_pos(info["grasp_site_pos"]),
         )
+
+    def is_grasped(self) -> torch.Tensor:
+        """(B,) whether the rail is grasped; tasks without grasping never grasp it."""
+        return torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
 
     def _get_task_state(self) -> dict:
         state = super()._get_task_state()

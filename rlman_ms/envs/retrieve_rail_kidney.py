@@ -47,7 +47,7 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
     it does not enter the table.
 
     **Randomisations** (default `["target", "kidney_pose"]`): `target` (which of the 5 sites),
-    `kidney_pose`, `grasp_site`, `tool_pos`. Presets E1..E6: their `grasp_site`, `tool_pos`
+    `kidney_pose`, `grasp_site` (one of the 4 central sites), `tool_pos`. Presets E1..E6: their `grasp_site`, `tool_pos`
     and `target` entries; a preset's `target` also randomises `kidney_pose`.
 
     **Success:** base centre within 3 mm of the site, base normal within 10 deg of the surface
@@ -63,6 +63,9 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
     """
 
     TASK_VARIABLES = ("grasp_site", "tool_pos", "target", "kidney_pose")
+    GRASP_SITE_RANGE = (2, 6)
+    """A randomised grasp site is one of the 4 central ones: grasped at an end site (25-35 mm
+    from the base centre) the rail cannot be laid on a tilted kidney within the wrist's limits."""
     DEFAULT_RANDOMIZATION = ("target", "kidney_pose")
     DENSE_REWARD_SCALE = 6.0
 
