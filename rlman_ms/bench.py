@@ -19,7 +19,6 @@ import sys
 import time
 
 import gymnasium as gym
-import numpy as np
 import torch
 
 REFERENCE = "PickCube-v1"

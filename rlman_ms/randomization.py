@@ -19,7 +19,7 @@ z > z_home (for the rail, which lies on the table, the quadrant x > x_home, y > 
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence, Union
+from typing import Sequence, Union
 
 import numpy as np
 import torch

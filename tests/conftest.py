@@ -1,7 +1,4 @@
-import os
-
 import gymnasium as gym
-import numpy as np
 import pytest
 import torch
 

@@ -1,5 +1,4 @@
 """The endoscope: what it sees over seeded resets, and the paper's 64 x 64 grey frame."""
-import numpy as np
 import pytest
 import torch
 

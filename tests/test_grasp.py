@@ -1,7 +1,6 @@
 """Grasping the rail in both modes: hold during a carry, no grasp away from the rail, release."""
 import math
 
-import numpy as np
 import pytest
 import torch
 

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import sapien
 import torch
-from gymnasium.utils.env_checker import check_env
 
 import rlman_ms
 from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper

@@ -150,7 +150,6 @@ def load_goal_transitions(path, env) -> dict:
     """Transitions in the goal-dict form HER uses: observation, achieved_goal, desired_goal
     (and their next_ values), action, done. The goals come from replaying the recorded env
     states through env (env.achieved_goal / env.desired_goal), so they are exactly the task's."""
-    import torch
 
     u = env.unwrapped
     traj = load_trajectories(path, env_id=u.spec.id if u.spec else None, obs_mode=u.obs_mode, control_mode=u.control_mode)

@@ -2,7 +2,7 @@
 volumes, the normalised state, the paper's sparse reward and input checking."""
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence, Union
+from typing import Any, Sequence, Union
 
 import gymnasium as gym
 import numpy as np
@@ -117,6 +117,21 @@ class RlmanBaseEnv(BaseEnv):
         self._home_pos = torch.tensor(geo.HOME_POS, dtype=torch.float32, device=self.device)
         self._home_qpos = torch.tensor(home_qpos(), dtype=torch.float32, device=self.device)
         self._active_joint_idx = torch.arange(len(self._home_qpos), device=self.device, dtype=torch.int32)
+
+    def _load_target(self, color, fixed_pos):
+        """The 5 mm goal sphere: visual only, kinematic, seen by the endoscope."""
+        self._fixed_target_pos = torch.tensor(fixed_pos, dtype=torch.float32, device=self.device)
+        self.target = actors.build_sphere(
+            self.scene, radius=geo.TARGET_RADIUS, color=color, name="target",
+            body_type="kinematic", add_collision=False, initial_pose=sapien.Pose(p=list(fixed_pos)),
+        )
+
+    def _place_target(self, env_idx: torch.Tensor):
+        if "target" in self.randomized:
+            goal = self.sample_point(self._episode_uniforms["target"])
+        else:
+            goal = self._fixed_target_pos.expand(len(env_idx), 3)
+        self.target.set_pose(Pose.create_from_pq(goal))
 
     # ------------------------------------------------------------------ episode
     def _draw_uniforms(self, env_idx: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -4,14 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import sapien
 import torch
 
-from mani_skill.utils.building import actors
 from mani_skill.utils.registration import register_env
-from mani_skill.utils.structs.pose import Pose
 
-from rlman_ms import geometry as geo
 from rlman_ms.envs.rail_base import GRASP_SENSOR_RANGE, RlmanRailGraspEnv
 
 FIXED_TARGET_POS = (-0.02, 0.025, 0.04)
@@ -39,23 +35,11 @@ class RlmanPickPlaceRailEnv(RlmanRailGraspEnv):
 
     def _load_scene(self, options: dict):
         super()._load_scene(options)
-        self.target = actors.build_sphere(
-            self.scene, radius=geo.TARGET_RADIUS, color=[0.1, 0.8, 0.2, 1], name="target",
-            body_type="kinematic", add_collision=False, initial_pose=sapien.Pose(p=FIXED_TARGET_POS),
-        )
+        self._load_target([0.1, 0.8, 0.2, 1], FIXED_TARGET_POS)
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         super()._initialize_episode(env_idx, options)
         self._place_target(env_idx)
-
-    def _place_target(self, env_idx: torch.Tensor):
-        b = len(env_idx)
-        with torch.device(self.device):
-            if "target" in self.randomized:
-                goal = self.sample_point(self._episode_uniforms["target"])
-            else:
-                goal = torch.tensor(FIXED_TARGET_POS).expand(b, 3)
-            self.target.set_pose(Pose.create_from_pq(goal))
 
     @property
     def goal_pos(self) -> torch.Tensor:
