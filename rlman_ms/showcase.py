@@ -41,8 +41,10 @@ def run(env_id: str, out: Path, seed: int, video: bool) -> dict:
     cv2.imwrite(str(out / f"{stem}_endoscope_end.png"), obs["sensor_data"]["endoscope"]["rgb"][0].cpu().numpy()[..., ::-1])
     cv2.imwrite(str(out / f"{stem}_grey64.png"), grey.observation(obs)[0].cpu().numpy())
     env.close()
+    # the task's own goal distance: base to site (kidney), site to target, or tool to goal
+    key = next(k for k in ("base_to_target_dist", "site_to_target_dist", "tool_to_goal_dist") if k in info)
     return dict(env_id=env_id, seed=seed, success=bool(info["success"][0]), steps=steps,
-                final_dist_mm=round(float(info.get("tool_to_goal_dist", torch.zeros(1))[0]) * 1e3, 2))
+                final_dist_mm=round(float(info[key][0]) * 1e3, 2), distance=key)
 
 
 def main(argv=None) -> int:
@@ -56,7 +58,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     rows = [run(env_id, out, args.seed, not args.no_video) for env_id in tqdm(args.env_ids, desc="tasks")]
     for r in rows:
-        print(f"{r['env_id']:34s} success={r['success']} steps={r['steps']} final distance {r['final_dist_mm']} mm")
+        print(f"{r['env_id']:34s} success={r['success']} steps={r['steps']} final {r['distance']} {r['final_dist_mm']} mm")
     (out / "summary.json").write_text(json.dumps(rows, indent=2))
     print(f"images, videos and summary.json in {out.resolve()}")
     return 0 if all(r["success"] for r in rows) else 1
