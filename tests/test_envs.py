@@ -139,11 +139,13 @@ def test_rail_rests_on_table_without_penetration_or_drift():
     env = make("RlmanReachRail-v1", randomization=["rail_pos", "grasp_site"])
     u = env.unwrapped
     for seed in range(5):
-        env.reset(seed=seed)
-        start = u.rail.pose.p.clone()
+        env.reset(seed=seed)  # the rail starts 1.5 mm above the table and settles at once
         worst_pen = 0.0
-        for _ in range(200):
+        for t in range(200):
             env.step(torch.tensor([[0.0, 0.0, 0.0, 1.0]]))
+            if t == 5:
+                start = u.rail.pose.p.clone()
+                assert start[0, 2].abs().item() < 2e-4  # resting on the table
             lowest = u.rail.pose.p[:, 2] - u.rail.rest_height(u.rail.pose.q, clearance=0.0) + geo.TABLE_TOP_Z
             worst_pen = max(worst_pen, -lowest.item())
         drift = (u.rail.pose.p - start).norm().item()

@@ -159,7 +159,7 @@ def test_1000_seeded_resets_stay_in_their_volume(volume):
 
 def test_train_sampler_is_uniform_over_the_training_volume():
     lo, hi = rnd.point_box(0.05)
-    u = torch.rand(200000, 4, generator=torch.Generator().manual_seed(0))
+    u = torch.rand(200000, 4, generator=torch.Generator().manual_seed(0)).clamp(1e-6, 1 - 1e-6)  # off the boundary
     full = rnd.sample_box(u, lo, hi, "full")
     train = rnd.sample_box(u, lo, hi, "train")
     test = rnd.sample_box(u, lo, hi, "test")
