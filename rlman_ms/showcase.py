@@ -12,7 +12,6 @@ from pathlib import Path
 
 import cv2
 import gymnasium as gym
-import torch
 from tqdm import tqdm
 
 import rlman_ms
