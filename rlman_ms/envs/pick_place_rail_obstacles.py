@@ -14,7 +14,7 @@ from mani_skill.utils.structs.pose import Pose
 
 from rlman_ms import geometry as geo
 from rlman_ms.envs.pick_place_rail import RlmanPickPlaceRailEnv
-from rlman_ms.utils.quat import quat_rotate
+from rlman_ms.utils.quat import quat_rotate, quat_to_matrix
 
 OBSTACLE_SIDES = ((0.030, 0.030, 0.030), (0.010, 0.020, 0.040), (0.040, 0.010, 0.010))
 """Reference sides l0 (x, y, z) of the old scene's three obstacles, metres."""
@@ -94,6 +94,13 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         self._piece_half = torch.tensor([[(s - SIDE_JITTER) / 2 for s in l0] for l0 in OBSTACLE_SIDES], device=dev)
         self.obstacle_size = torch.tensor(OBSTACLE_SIDES, device=dev).expand(self.num_envs, -1, -1).clone()
         self.obstacle_centre = torch.tensor(PARK_POS, device=dev).expand(self.num_envs, 3, 3).clone()
+        # constants of the contact geometry, made once
+        self._rail_half = torch.tensor([geo.RAIL_WIDTH / 2, geo.RAIL_LENGTH / 2, geo.RAIL_HEIGHT / 2], device=dev)
+        self._rail_box_offset = torch.tensor([0.0, 0.0, geo.RAIL_HEIGHT / 2], device=dev)
+        self._rcm = torch.as_tensor(geo.RCM_POS, dtype=torch.float32, device=dev)
+        self._jaw_samples = torch.linspace(0.0, 1.0, 6, device=dev)
+        self._shaft_samples = torch.arange(0.0, 0.07, 0.002, device=dev)
+        self._tool_radii = torch.cat([torch.full((6,), 0.003, device=dev), torch.full((len(self._shaft_samples),), 0.0042, device=dev)])
 
     def _draw_uniforms(self, env_idx):
         u = super()._draw_uniforms(env_idx)
@@ -111,10 +118,9 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
     # ------------------------------------------------------------------ placement
     def _rail_box(self, pose: Pose):
         """Centre (B, 3), axes (B, 3, 3) and half sizes (3,) of the rail's bounding box."""
-        half = torch.tensor([geo.RAIL_WIDTH / 2, geo.RAIL_LENGTH / 2, geo.RAIL_HEIGHT / 2], device=self.device)
-        centre = pose.p + quat_rotate(pose.q, torch.tensor([0.0, 0.0, geo.RAIL_HEIGHT / 2], device=self.device).expand_as(pose.p))
-        eye = torch.eye(3, device=self.device)
-        axes = torch.stack([quat_rotate(pose.q, eye[i].expand_as(pose.p)) for i in range(3)], dim=-1)
+        half = self._rail_half
+        centre = pose.p + quat_rotate(pose.q, self._rail_box_offset.expand_as(pose.p))
+        axes = quat_to_matrix(pose.q)  # columns: the rail's x, y, z axes in the world
         return centre, axes, half
 
     def _predicted_rest_pose(self, p: torch.Tensor, q: torch.Tensor) -> Pose:
@@ -127,18 +133,14 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         rest_p = torch.cat([p[:, :2], torch.full_like(p[:, :1], geo.TABLE_TOP_Z)], dim=1)
         return Pose.create_from_pq(rest_p, flat_q)
 
-    def _tool_points(self, tcp: torch.Tensor, wrist: torch.Tensor, shaft_len: float = 0.07, step: float = 0.002):
-        """Sample points along the tool (jaws to wrist, then up the shaft towards the RCM), with
-        their radii: (B, N, 3), (N,)."""
-        rcm = torch.as_tensor(geo.RCM_POS, dtype=tcp.dtype, device=tcp.device)
-        up = rcm - wrist
+    def _tool_points(self, tcp: torch.Tensor, wrist: torch.Tensor):
+        """Sample points along the tool (jaws to wrist, then 7 cm up the shaft towards the RCM,
+        every 2 mm), with their radii: (B, N, 3), (N,)."""
+        up = self._rcm - wrist
         up = up / torch.linalg.norm(up, dim=-1, keepdim=True)
-        t_jaw = torch.linspace(0.0, 1.0, 6, device=tcp.device)
-        jaw = tcp[:, None] + (wrist - tcp)[:, None] * t_jaw[None, :, None]
-        s = torch.arange(0.0, shaft_len, step, device=tcp.device)
-        shaft = wrist[:, None] + up[:, None] * s[None, :, None]
-        radii = torch.cat([torch.full((6,), 0.003, device=tcp.device), torch.full((len(s),), 0.0042, device=tcp.device)])
-        return torch.cat([jaw, shaft], dim=1), radii
+        jaw = tcp[:, None] + (wrist - tcp)[:, None] * self._jaw_samples[None, :, None]
+        shaft = wrist[:, None] + up[:, None] * self._shaft_samples[None, :, None]
+        return torch.cat([jaw, shaft], dim=1), self._tool_radii
 
     def _place_obstacles(self, env_idx: torch.Tensor):
         u = self._episode_uniforms
