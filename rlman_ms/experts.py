@@ -200,21 +200,9 @@ class KidneyExpert(Expert):
         return (along < KidneyExpert.standoff + 0.001) & (across < 0.0015)
 
     def _pick_action(self, env):
-        """The approach-and-close part of PickPlaceExpert, as a 7-D pose action."""
-        u = env.unwrapped
-        tcp, site = u.agent.tcp_pos, u.grasp_site_pos
-        pe = self.pick
-        hover_z = site[:, 2] + pe.hover
-        lateral = torch.linalg.norm((site - tcp)[:, :2], dim=1)
-        hover = torch.cat([site[:, :2], hover_z[:, None]], dim=1)
-        rise = torch.cat([tcp[:, :2], hover_z[:, None]], dim=1)
-        approach = torch.where(((tcp[:, 2] < hover_z - 0.002) & (lateral > 0.003))[:, None], rise, hover)
-        approach = torch.where((lateral <= pe.lateral_tol)[:, None], site, approach)
-        near = torch.linalg.norm(site - tcp, dim=1) <= pe.close_tol
-        delta = torch.where(near[:, None], torch.zeros_like(site), approach - tcp)
-        arm = straight_step(delta, u.step_size)
-        jaw = torch.where(near, -1.0, 1.0)[:, None]
-        return torch.cat([arm, torch.zeros_like(arm), jaw], dim=1)
+        """PickPlaceExpert's approach-and-close step as a 7-D pose action (no rotation)."""
+        a = self.pick.act(env)
+        return torch.cat([a[:, :3], torch.zeros_like(a[:, :3]), a[:, 3:]], dim=1)
 
 
 def _rotate_vec(rotvec: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
