@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import rlman_ms
+from rlman_ms.learning import make_env
 from rlman_ms.demos import DemoFileError, load_goal_transitions, load_trajectories, load_transitions
 from rlman_ms.demos.generate import generate
 from conftest import make
@@ -101,11 +102,16 @@ def test_load_transitions_and_goal_form(demo):
     n = len(tr["action"])
     assert tr["obs"].shape == tr["next_obs"].shape and tr["obs"].shape[0] == n and tr["done"].sum() >= 1
     assert np.allclose(tr["obs"][1:][~tr["done"][:-1]], tr["next_obs"][:-1][~tr["done"][:-1]])
-    goals = load_goal_transitions(demo, env)
-    last = np.where(goals["done"])[0]
-    d = np.linalg.norm(goals["next_achieved_goal"][last] - goals["next_desired_goal"][last], axis=1)
-    assert np.all(d < 0.003)  # every demo ends with the grasp site on the target
+    env.close()
+    goal_env = make_env("RlmanPickPlaceRail-v1", "goal", control_mode="pd_joint_pos", reward_mode="sparse", ignore_terminations=True)
+    goals = load_goal_transitions(demo, goal_env)
     assert goals["observation"].shape[0] == n
+    last = np.where(goals["done"])[0]
+    # every demo, re-run in the goal env, ends in success: site on target, grasped at the site
+    assert len(last) == 4 and goals["success"][last].all() and np.all(goals["reward"][last] == 0)
+    assert np.all(goal_env.compute_reward(goals["next_achieved_goal"], goals["next_desired_goal"]) == goals["reward"])
+    with pytest.raises(TypeError, match="GoalEnvWrapper"):
+        load_goal_transitions(demo, env)
 
 
 def test_bad_demo_input_raises_clear_errors(demo, tmp_path):

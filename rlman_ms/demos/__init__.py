@@ -147,36 +147,69 @@ def load_transitions(path, env) -> dict:
 
 
 def load_goal_transitions(path, env) -> dict:
-    """Transitions in the goal-dict form HER uses: observation, achieved_goal, desired_goal
-    (and their next_ values), action, done. The goals come from replaying the recorded env
-    states through env (env.achieved_goal / env.desired_goal), so they are exactly the task's."""
+    """Transitions in the goal-dict form HER uses, for a goal-conditioned env
+    (rlman_ms.learning.GoalEnvWrapper): observation / achieved_goal / desired_goal and their
+    next_ values, action, reward (the env's), done (last step of each episode), success.
 
+    Each episode is re-run in env: reset to its seed, set to its first recorded env state, then
+    stepped with the file's actions, so the observations and goals are exactly what the env
+    gives for them (the file's own obs mode does not matter; its control mode must be the env's).
+    """
+    from rlman_ms.learning import GoalEnvWrapper
+
+    if not isinstance(env, GoalEnvWrapper):
+        raise TypeError("load_goal_transitions needs a GoalEnvWrapper env (rlman_ms.learning.make_env(..., kind='goal'))")
     u = env.unwrapped
-    traj = load_trajectories(path, env_id=u.spec.id if u.spec else None, obs_mode=u.obs_mode, control_mode=u.control_mode)
-    out = {k: [] for k in ("observation", "achieved_goal", "desired_goal", "next_observation",
-                           "next_achieved_goal", "next_desired_goal", "action", "done")}
+    traj = load_trajectories(path, env_id=u.spec.id if u.spec else None, control_mode=u.control_mode)
+    keys = ("observation", "achieved_goal", "desired_goal")
+    out = {k: [] for k in (*keys, *(f"next_{k}" for k in keys), "action", "reward", "done", "success")}
     try:
         for i in range(len(traj)):
             ep = traj.episode(i)
-            if "env_states" not in ep:
-                raise DemoFileError(f"{traj.path}: goal transitions need recorded env states")
-            states = ep["env_states"]
+            obs, _ = env.reset(seed=traj.episodes[i].get("episode_seed"))
+            if "env_states" in ep:
+                u.set_state_dict(_index_state(ep["env_states"], 0))
+                obs = env.observation_from_env()
             n = ep["actions"].shape[0]
-            u.reset(seed=traj.episodes[i].get("episode_seed"))
-            ach, des = [], []
-            for t in range(n + 1):
-                u.set_state_dict(_index_state(states, t))
-                ach.append(u.achieved_goal()[0].cpu().numpy())
-                des.append(u.desired_goal()[0].cpu().numpy())
-            ach, des = np.stack(ach), np.stack(des)
-            o = ep["obs"]
-            out["observation"].append(o[:-1]); out["next_observation"].append(o[1:])
-            out["achieved_goal"].append(ach[:-1]); out["next_achieved_goal"].append(ach[1:])
-            out["desired_goal"].append(des[:-1]); out["next_desired_goal"].append(des[1:])
-            out["action"].append(ep["actions"]); out["done"].append(ep["terminated"] | ep["truncated"])
+            for t, action in enumerate(ep["actions"]):
+                nxt, reward, _, _, info = env.step(action)
+                for k in keys:
+                    out[k].append(obs[k])
+                    out[f"next_{k}"].append(nxt[k])
+                out["action"].append(action)
+                out["reward"].append(reward)
+                out["done"].append(t == n - 1)
+                out["success"].append(bool(info["success"]))
+                obs = nxt
     finally:
         traj.close()
-    return {k: np.concatenate(v) for k, v in out.items()}
+    return {k: np.asarray(v, dtype=np.float32 if k not in ("done", "success") else bool) for k, v in out.items()}
+
+
+def convert(path, control_mode: str, obs_mode: str = "state", out_dir=None) -> Path:
+    """Convert a trajectory file to another control (and obs) mode with ManiSkill's replay tool,
+    in a fresh process; returns the new .h5 (beside the input, or in out_dir). Reuses an
+    earlier conversion."""
+    import shutil
+    import subprocess
+    import sys
+
+    src = Path(path)
+    load_trajectories(src).close()  # the checks, with clear errors, before the tool runs
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for p in (src, src.with_suffix(".json")):
+            if not (out_dir / p.name).is_file():
+                shutil.copy(p, out_dir / p.name)
+        src = out_dir / src.name
+    target = src.with_name(f"{src.stem}.{obs_mode}.{control_mode}.physx_cpu.h5")
+    if not target.is_file():
+        cmd = [sys.executable, "-m", "rlman_ms.replay", "--traj-path", str(src), "-o", obs_mode, "-c", control_mode, "--save-traj"]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0 or not target.is_file():
+            raise DemoFileError(f"converting {src} to {control_mode} failed:\n{done.stderr[-2000:]}")
+    return target
 
 
 def _index_state(states, t):

@@ -182,6 +182,18 @@ class RlmanBaseEnv(BaseEnv):
         robot.set_joint_drive_targets(qpos, robot.active_joints, self._active_joint_idx)
 
     # ------------------------------------------------------------------ goals
+    GOAL_OBS_KEYS: tuple = ()
+    """Observation terms (obs["extra"] keys) that only restate the desired goal. The
+    goal-conditioned wrapper (rlman_ms.learning) drops them: with HER the goal is relabelled and
+    must come from desired_goal alone."""
+
+    def goal_conditions(self, info: dict) -> dict:
+        """Success conditions besides achieved_goal within success_threshold of desired_goal, as
+        (B,) bools by name. success == (distance < threshold) & all conditions, exactly; the
+        goal-conditioned wrapper appends them to the achieved goal (1 = met) so that its
+        compute_reward needs nothing but the goals."""
+        return {}
+
     def achieved_goal(self) -> torch.Tensor:
         """(B, 3) the point the task brings to its goal (here the tool tip)."""
         return self.agent.tcp_pos

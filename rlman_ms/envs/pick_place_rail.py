@@ -32,6 +32,7 @@ class RlmanPickPlaceRailEnv(RlmanRailGraspEnv):
     TASK_VARIABLES = ("grasp_site", "rail_pos", "rail_orientation", "tool_pos", "target")
     DEFAULT_RANDOMIZATION = ("grasp_site", "rail_pos", "target")
     DENSE_REWARD_SCALE = 5.0
+    GOAL_OBS_KEYS = ("goal_pos", "site_to_goal")
 
     def _load_scene(self, options: dict):
         super()._load_scene(options)
@@ -47,6 +48,9 @@ class RlmanPickPlaceRailEnv(RlmanRailGraspEnv):
 
     def achieved_goal(self) -> torch.Tensor:
         return self.grasp_site_pos
+
+    def goal_conditions(self, info: dict) -> dict:
+        return dict(grasped_at_site=info["grasped_at_site"])
 
     def evaluate(self):
         site = self.grasp_site_pos

@@ -229,6 +229,9 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         rail_hit = _obb_aabb_overlap(c, axes, half, lo, hi, CONTACT_MARGIN).any(dim=1)
         return tool_hit | rail_hit
 
+    def goal_conditions(self, info: dict) -> dict:
+        return dict(super().goal_conditions(info), no_collision=~info["collision"])
+
     def evaluate(self):
         info = super().evaluate()
         collision = self.obstacle_contact()

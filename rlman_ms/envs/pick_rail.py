@@ -29,10 +29,14 @@ class RlmanPickRailEnv(RlmanRailGraspEnv):
     TASK_VARIABLES = ("grasp_site", "rail_pos", "rail_orientation", "tool_pos")
     DEFAULT_RANDOMIZATION = ("grasp_site", "rail_pos")
     DENSE_REWARD_SCALE = 3.0
+    GOAL_OBS_KEYS = ("grasp_site_pos", "tcp_to_site")
 
     @property
     def goal_pos(self) -> torch.Tensor:
         return self.grasp_site_pos
+
+    def goal_conditions(self, info: dict) -> dict:
+        return dict(grasped=info["is_grasped"])
 
     def evaluate(self):
         site = self.grasp_site_pos

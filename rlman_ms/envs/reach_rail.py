@@ -32,6 +32,7 @@ class RlmanReachRailEnv(RailTaskMixin, RlmanBaseEnv):
     """
 
     TASK_VARIABLES = ("grasp_site", "rail_pos", "rail_orientation", "tool_pos")
+    GOAL_OBS_KEYS = ("grasp_site_pos", "tcp_to_goal")
     DEFAULT_RANDOMIZATION = ("grasp_site", "rail_pos")
 
     def _load_scene(self, options: dict):
@@ -45,6 +46,9 @@ class RlmanReachRailEnv(RailTaskMixin, RlmanBaseEnv):
     @property
     def goal_pos(self) -> torch.Tensor:
         return self.grasp_site_pos
+
+    def goal_conditions(self, info: dict) -> dict:
+        return dict(tool_upright=info["tool_tilt_deg"] <= TILT_TOLERANCE_DEG)
 
     def evaluate(self):
         site = self.grasp_site_pos

@@ -32,6 +32,7 @@ class RlmanReachTargetEnv(RlmanBaseEnv):
     """
 
     TASK_VARIABLES = ("tool_pos", "target")
+    GOAL_OBS_KEYS = ("goal_pos", "tcp_to_goal")
     DEFAULT_RANDOMIZATION = ("target",)
 
     def _load_scene(self, options: dict):

@@ -68,6 +68,8 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
     from the base centre) the rail cannot be laid on a tilted kidney within the wrist's limits."""
     DEFAULT_RANDOMIZATION = ("target", "kidney_pose")
     DENSE_REWARD_SCALE = 6.0
+    # target_normal stays in the observation: the base_parallel condition is judged against it.
+    GOAL_OBS_KEYS = ("target_pos", "base_to_target")
 
     def __init__(self, *args, randomization=None, control_mode: str = "pd_ee_delta_pose", **kwargs):
         if isinstance(randomization, str) and randomization in rnd.PRESETS and "target" in rnd.PRESETS[randomization]:
@@ -143,6 +145,10 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
 
     def achieved_goal(self) -> torch.Tensor:
         return self.rail.pose.p  # the centre of the rail's suction base
+
+    def goal_conditions(self, info: dict) -> dict:
+        return dict(base_parallel=info["base_normal_error_deg"] <= NORMAL_TOLERANCE_DEG,
+                    base_on_surface=info["base_height_above_surface"].abs() <= CONTACT_TOLERANCE)
 
     def evaluate(self):
         site_p, site_n = self.target_site

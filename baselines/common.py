@@ -1,0 +1,463 @@
+"""What the baseline scripts share: one set of flags, the envs, epoch evaluation, outputs
+(TensorBoard, metrics.csv, checkpoints, summary.json) and --resume.
+
+An epoch is `--epoch-episodes` (50) training episodes; after each, `--eval-episodes` (20) test
+episodes with the deterministic policy on `--eval-volume` (fixed seeds, the same every epoch)
+give one row of metrics.csv: success_at_end, success_once, fail_once, return, final_distance.
+Episodes have the task's fixed length in training and testing (terminations ignored), so
+success_at_end asks that the goal is still met at the last step.
+
+Outputs in --out: args.json, metrics.csv, tb/ (TensorBoard), checkpoint/ (model, optimiser,
+replay buffer, observation normaliser, RNG and counters; written after every epoch, atomically),
+final_model.zip, final_eval.csv (one row per final test episode) and summary.json. --resume
+continues an interrupted run from its checkpoint; a finished run (summary.json) is left alone.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import random
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run as a script from a checkout
+
+import rlman_ms  # noqa: E402
+from rlman_ms.learning import GoalEnvWrapper, make_env  # noqa: E402
+from rlman_ms.randomization import PRESETS, VOLUMES  # noqa: E402
+
+EVAL_SEED_BASE = 1_000_000  # test episodes use seeds EVAL_SEED_BASE + i, disjoint from training's
+CSV_FIELDS = ("epoch", "env_steps", "train_episodes", "wall_time_s", "success_at_end", "success_once", "fail_once",
+              "fail_at_end", "return", "final_distance", "eval_episodes")
+
+
+def build_parser(algo: str, description: str, *, total_steps: int, num_envs: int, reward_mode: str,
+                 obs_modes=("state",)) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--env-id", required=True, choices=list(rlman_ms.ENV_IDS))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--total-steps", type=int, default=total_steps, help="env steps of training")
+    p.add_argument("--num-envs", type=int, default=num_envs, help="training envs (processes when > 1)")
+    p.add_argument("--obs-mode", default=obs_modes[0], choices=list(obs_modes))
+    p.add_argument("--control-mode", default=None, help="default: the task's")
+    p.add_argument("--reward-mode", default=reward_mode, choices=["sparse", "dense", "normalized_dense"])
+    p.add_argument("--randomization", default=None, help="E1..E6 or comma-separated variables; default: the task's")
+    p.add_argument("--volume", default="full", choices=list(VOLUMES), help="training volume")
+    p.add_argument("--eval-volume", default=None, choices=list(VOLUMES), help="test volume (default: --volume)")
+    p.add_argument("--grasp-mode", default=None, choices=["attach", "physical"])
+    p.add_argument("--demos", default=None, help="demonstration trajectory .h5 (ManiSkill format)")
+    p.add_argument("--out", default=None, help=f"output folder (default runs/<env>/{algo}/seed<seed>)")
+    p.add_argument("--resume", action="store_true", help="continue from --out's checkpoint if there is one")
+    p.add_argument("--epoch-episodes", type=int, default=50)
+    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--final-eval-episodes", type=int, default=100)
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def finish_args(args, algo: str):
+    args.algo = algo
+    if args.out is None:
+        args.out = f"runs/{args.env_id}/{algo}/seed{args.seed}"
+    if args.eval_volume is None:
+        args.eval_volume = args.volume
+    if args.randomization is not None and args.randomization not in PRESETS and "," in args.randomization:
+        args.randomization = [v.strip() for v in args.randomization.split(",") if v.strip()]
+    if args.total_steps <= 0 or args.epoch_episodes <= 0 or args.eval_episodes <= 0:
+        raise SystemExit("--total-steps, --epoch-episodes and --eval-episodes must be positive")
+    return args
+
+
+def env_kwargs(args, volume: Optional[str] = None) -> dict:
+    kw = dict(reward_mode=args.reward_mode, volume=volume or args.volume)
+    if args.control_mode:
+        kw["control_mode"] = args.control_mode
+    if args.randomization is not None:
+        kw["randomization"] = args.randomization
+    if args.grasp_mode:
+        kw["grasp_mode"] = args.grasp_mode
+    return kw
+
+
+def max_steps(env_id: str) -> int:
+    import gymnasium as gym
+
+    return int(gym.spec(env_id).max_episode_steps)
+
+
+# --------------------------------------------------------------------------- evaluation
+def _goal_points(env):
+    u = env.unwrapped
+    return u.achieved_goal()[0].cpu().numpy(), u.desired_goal()[0].cpu().numpy()
+
+
+def evaluate(predict: Callable, make: Callable, episodes: int, seed_base: int = EVAL_SEED_BASE,
+             video_dir: Optional[str] = None) -> list[dict]:
+    """Run `episodes` fixed-length test episodes (seeds seed_base + i) with predict(obs) -> action;
+    make() builds the env. One dict per episode."""
+    env = make()
+    rows = []
+    try:
+        for i in range(episodes):
+            obs, info = env.reset(seed=seed_base + i)
+            a0, d0 = _goal_points(env)
+            ret, success_once, fail_once, steps = 0.0, False, False, 0
+            while True:
+                obs, reward, term, trunc, info = env.step(predict(obs))
+                ret += reward
+                steps += 1
+                success_once |= bool(info["success"])
+                fail_once |= bool(info.get("fail", False))
+                if term or trunc:
+                    break
+            a1, d1 = _goal_points(env)
+            rows.append(dict(seed=seed_base + i, success_at_end=bool(info["success"]), success_once=success_once,
+                             fail_once=fail_once, fail_at_end=bool(info.get("fail", False)), ret=ret, steps=steps,
+                             initial_distance=float(np.linalg.norm(d0 - a0)), final_distance=float(np.linalg.norm(d1 - a1))))
+    finally:
+        env.close()
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    m = lambda k: float(np.mean([r[k] for r in rows]))
+    return dict(success_at_end=m("success_at_end"), success_once=m("success_once"), fail_once=m("fail_once"),
+                fail_at_end=m("fail_at_end"), **{"return": m("ret")}, final_distance=m("final_distance"),
+                eval_episodes=len(rows))
+
+
+# --------------------------------------------------------------------------- the run
+@dataclass
+class Progress:
+    """Counters saved with each checkpoint."""
+    epoch: int = 0
+    train_episodes: int = 0
+    wall_time_s: float = 0.0
+    finished_steps: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class Run:
+    """A training run's folder, outputs and checkpoints. The algorithm script supplies
+    build_model(venv) and a kind ("state", "goal", "image")."""
+
+    def __init__(self, args, kind: str, *, off_policy: bool, make_kwargs: Optional[dict] = None,
+                 wrap_env: Optional[Callable] = None):
+        self.args, self.kind, self.off_policy = args, kind, off_policy
+        self.make_kwargs = make_kwargs or {}
+        self.wrap_env = wrap_env
+        self.out = Path(args.out)
+        self.ckpt = self.out / "checkpoint"
+        self.progress = Progress()
+        self._t0 = time.time()
+        torch.set_num_threads(max(1, args.threads))
+
+    # ---- envs
+    def make_one(self, volume: Optional[str] = None, **kw):
+        env = make_env(self.args.env_id, self.kind, ignore_terminations=True, **env_kwargs(self.args, volume),
+                       **self.make_kwargs, **kw)
+        return self.wrap_env(env) if self.wrap_env else env
+
+    def goal_policy_kwargs(self, **kwargs) -> dict:
+        from rlman_ms.learning import goal_policy_kwargs
+
+        probe = self.make_one()
+        out = goal_policy_kwargs(probe, **kwargs)
+        probe.close()
+        return out
+
+    def make_venv(self, seed: int):
+        from stable_baselines3.common.monitor import Monitor
+        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+        def factory():
+            return Monitor(self.make_one(), info_keywords=("is_success",))
+
+        fns = [factory] * self.args.num_envs
+        venv = DummyVecEnv(fns) if self.args.num_envs == 1 else SubprocVecEnv(fns, start_method="forkserver")
+        venv.seed(seed)
+        return venv
+
+    # ---- files
+    def prepare(self) -> Optional[str]:
+        """Returns 'finished', 'resume' or None (a fresh start)."""
+        if (self.out / "summary.json").is_file():
+            if self.args.resume:
+                return "finished"
+            raise SystemExit(f"{self.out} holds a finished run (summary.json); choose another --out")
+        for cand in (self.ckpt, self.out / "checkpoint.old"):
+            if (cand / "progress.json").is_file():
+                if not self.args.resume:
+                    raise SystemExit(f"{self.out} holds an unfinished run; pass --resume to continue it or choose another --out")
+                if cand != self.ckpt:
+                    shutil.rmtree(self.ckpt, ignore_errors=True)
+                    cand.rename(self.ckpt)
+                return "resume"
+        if self.out.exists() and any(self.out.iterdir()) and not self.args.resume:
+            raise SystemExit(f"{self.out} is not empty; choose another --out")
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "args.json").write_text(json.dumps(vars(self.args), indent=2, default=str))
+        return None
+
+    def load_progress(self):
+        data = json.loads((self.ckpt / "progress.json").read_text())
+        self.progress = Progress(**data)
+        rng = torch.load(self.ckpt / "rng.pt", weights_only=False)
+        random.setstate(rng["python"])
+        np.random.set_state(rng["numpy"])
+        torch.set_rng_state(rng["torch"])
+        # metrics.csv may hold rows written after the checkpoint: drop them
+        self._rewrite_csv(self.progress.epoch)
+
+    def wall_time(self) -> float:
+        return self.progress.wall_time_s + (time.time() - self._t0)
+
+    def _rewrite_csv(self, epochs: int):
+        path = self.out / "metrics.csv"
+        if not path.is_file():
+            return
+        with open(path) as f:
+            rows = [r for r in csv.DictReader(f) if int(r["epoch"]) <= epochs]
+        self._write_rows(rows, "w")
+
+    def _write_rows(self, rows, mode="a"):
+        path = self.out / "metrics.csv"
+        new = mode == "w" or not path.is_file()
+        with open(path, mode, newline="") as f:
+            w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+            if new:
+                w.writeheader()
+            w.writerows(rows)
+
+    def save_checkpoint(self, model, venv):
+        tmp = self.out / "checkpoint.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        model.save(tmp / "model.zip")
+        if self.off_policy and getattr(model, "replay_buffer", None) is not None:
+            model.save_replay_buffer(tmp / "replay_buffer.pkl")
+        norm = _vec_normalize(venv)
+        if norm is not None:
+            norm.save(str(tmp / "vecnormalize.pkl"))
+        torch.save(dict(python=random.getstate(), numpy=np.random.get_state(), torch=torch.get_rng_state()), tmp / "rng.pt")
+        self.progress.wall_time_s = self.wall_time()
+        self.progress.finished_steps = int(model.num_timesteps)
+        (tmp / "progress.json").write_text(json.dumps(self.progress.__dict__))
+        self.progress.wall_time_s, self._t0 = self.progress.wall_time_s, time.time()
+        # swap in the new checkpoint; a kill between the renames leaves checkpoint.old complete
+        old = self.out / "checkpoint.old"
+        shutil.rmtree(old, ignore_errors=True)
+        if self.ckpt.exists():
+            self.ckpt.rename(old)
+        tmp.rename(self.ckpt)
+        shutil.rmtree(old, ignore_errors=True)
+
+    # ---- epochs
+    def eval_predict(self, model, venv):
+        norm = _vec_normalize(venv)
+
+        def predict(obs):
+            if norm is not None:
+                obs = norm.normalize_obs(obs)
+            action, _ = model.predict(obs, deterministic=True)
+            return action
+        return predict
+
+    def end_epoch(self, model, venv):
+        rows = evaluate(self.eval_predict(model, venv), lambda: self.make_one(self.args.eval_volume), self.args.eval_episodes)
+        s = summarise(rows)
+        self.progress.epoch += 1
+        row = dict(epoch=self.progress.epoch, env_steps=int(model.num_timesteps), train_episodes=self.progress.train_episodes,
+                   wall_time_s=round(self.wall_time(), 1), **s)
+        self._write_rows([row])
+        for k in ("success_at_end", "success_once", "fail_once", "return", "final_distance"):
+            model.logger.record(f"eval/{k}", s[k])
+        model.logger.record("time/epoch", self.progress.epoch)
+        model.logger.dump(model.num_timesteps)
+        self.save_checkpoint(model, venv)
+        return row
+
+    def finish(self, model, venv, extra: Optional[dict] = None):
+        model.save(self.out / "final_model.zip")
+        norm = _vec_normalize(venv)
+        if norm is not None:
+            norm.save(str(self.out / "final_vecnormalize.pkl"))
+        predict = self.eval_predict(model, venv)
+        volumes = [self.args.eval_volume] + ([self.args.volume] if self.args.volume != self.args.eval_volume else [])
+        final, all_rows = {}, []
+        for vol in volumes:
+            rows = evaluate(predict, lambda: self.make_one(vol), self.args.final_eval_episodes, seed_base=2 * EVAL_SEED_BASE)
+            final[vol] = summarise(rows)
+            all_rows += [dict(volume=vol, **r) for r in rows]
+        with open(self.out / "final_eval.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(all_rows[0]))
+            w.writeheader()
+            w.writerows(all_rows)
+        summary = dict(env_id=self.args.env_id, algo=self.args.algo, seed=self.args.seed, randomization=self.args.randomization,
+                       volume=self.args.volume, eval_volume=self.args.eval_volume, reward_mode=self.args.reward_mode,
+                       obs_mode=self.args.obs_mode, demos=self.args.demos, env_steps=int(model.num_timesteps),
+                       epochs=self.progress.epoch, train_episodes=self.progress.train_episodes,
+                       wall_time_s=round(self.wall_time(), 1), final=final, test=final[self.args.eval_volume],
+                       **(extra or {}))
+        if self.args.volume != self.args.eval_volume:
+            summary["generalisation_gap"] = final[self.args.volume]["success_at_end"] - final[self.args.eval_volume]["success_at_end"]
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        shutil.rmtree(self.ckpt, ignore_errors=True)  # the run is complete: final_model.zip replaces it
+        return summary
+
+
+def _vec_normalize(venv):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    v = venv
+    while v is not None:
+        if isinstance(v, VecNormalize):
+            return v
+        v = getattr(v, "venv", None)
+    return None
+
+
+def epoch_callback(run: Run, venv, total_steps: int):
+    """SB3 callback: counts finished training episodes, runs an epoch's evaluation and
+    checkpoint every epoch_episodes of them, and shows a progress bar."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class EpochCallback(BaseCallback):
+        def _on_training_start(self):
+            self.bar = tqdm(total=total_steps, initial=self.model.num_timesteps, unit="step", disable=run.args.no_progress,
+                            desc=f"{run.args.algo} {run.args.env_id} seed {run.args.seed}", dynamic_ncols=True)
+            self.next_epoch = self._next()
+
+        def _next(self):
+            # episodes of parallel envs can end together: an epoch is at least epoch_episodes
+            e = run.args.epoch_episodes
+            return (run.progress.train_episodes // e + 1) * e
+
+        def _on_step(self) -> bool:
+            dones = self.locals.get("dones")
+            self.bar.update(self.model.num_timesteps - self.bar.n)
+            if dones is not None:
+                run.progress.train_episodes += int(np.sum(dones))
+            if run.progress.train_episodes >= self.next_epoch:
+                row = run.end_epoch(self.model, venv)
+                self.bar.set_postfix(epoch=row["epoch"], success=f"{row['success_at_end']:.2f}")
+                self.next_epoch = self._next()
+            return True
+
+        def _on_training_end(self):
+            self.bar.close()
+
+    return EpochCallback()
+
+
+def train(run: Run, build_model: Callable, load_model: Callable, *, normalize: bool = True,
+          after_build: Optional[Callable] = None) -> dict:
+    """The whole run: fresh or resumed, learn to --total-steps, final evaluation, summary."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    args = run.args
+    state = run.prepare()
+    if state == "finished":
+        print(f"{run.out}: finished already (summary.json)")
+        return json.loads((run.out / "summary.json").read_text())
+    if state is None:
+        random.seed(args.seed)
+        np.random.seed(args.seed)
+        torch.manual_seed(args.seed)
+    else:
+        run.load_progress()
+    # a resumed run's training envs start from new seeds: the episode in flight is not restored
+    venv = run.make_venv(seed=args.seed * 10_007 + 101 * run.progress.epoch)
+    if normalize:
+        if state == "resume" and (run.ckpt / "vecnormalize.pkl").is_file():
+            venv = VecNormalize.load(str(run.ckpt / "vecnormalize.pkl"), venv)
+        else:
+            # goal points are scaled by the policy's GoalFeatures instead (see rlman_ms.learning)
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0,
+                                norm_obs_keys=["observation"] if run.kind == "goal" else None)
+    if state == "resume":
+        model = load_model(run.ckpt / "model.zip", venv)
+        if run.off_policy and (run.ckpt / "replay_buffer.pkl").is_file():
+            model.load_replay_buffer(run.ckpt / "replay_buffer.pkl")
+        print(f"resumed {run.out} at epoch {run.progress.epoch}, {model.num_timesteps} env steps")
+    else:
+        model = build_model(venv)
+    if after_build is not None:
+        after_build(model, venv)
+    remaining = args.total_steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=epoch_callback(run, venv, args.total_steps),
+                    reset_num_timesteps=False, tb_log_name="run", log_interval=10)
+    summary = run.finish(model, venv)
+    venv.close()
+    print(json.dumps(dict(env_id=summary["env_id"], algo=summary["algo"], seed=summary["seed"], env_steps=summary["env_steps"],
+                          wall_time_s=summary["wall_time_s"], test=summary["test"]), indent=None))
+    return summary
+
+
+# --------------------------------------------------------------------------- loading runs
+ALGOS = {
+    # name: (script, kind, SB3 class name, trains on a VecNormalize'd env)
+    "ppo": ("ppo.py", "state", "PPO", True),
+    "sac": ("sac.py", "state", "SAC", True),
+    "sac_her": ("sac.py", "goal", "SAC", True),
+    "ddpg_her": ("ddpg_her.py", "goal", "DDPGDemo", True),
+    "ddpg_her_demos": ("ddpg_her.py", "goal", "DDPGDemo", True),
+    "dqn_image": ("dqn_image.py", "image", "DQN", False),
+    "ppo_image": ("ppo_image.py", "image", "PPO", False),
+}
+
+
+def algo_class(name: str):
+    import stable_baselines3 as sb3
+
+    if name == "DDPGDemo":
+        from ddpg_her import DDPGDemo
+        return DDPGDemo
+    return getattr(sb3, name)
+
+
+def load_run(run_dir) -> tuple:
+    """(args namespace, model, observation normaliser or None) of a run folder: its final model,
+    or its latest checkpoint if it has not finished."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    run_dir = Path(run_dir)
+    if not (run_dir / "args.json").is_file():
+        raise SystemExit(f"{run_dir} is not a run folder (no args.json)")
+    args = argparse.Namespace(**json.loads((run_dir / "args.json").read_text()))
+    if args.algo not in ALGOS:
+        raise SystemExit(f"{run_dir}: unknown algorithm {args.algo!r}")
+    _, kind, cls, normalized = ALGOS[args.algo]
+    for model_path, norm_path in ((run_dir / "final_model.zip", run_dir / "final_vecnormalize.pkl"),
+                                  (run_dir / "checkpoint" / "model.zip", run_dir / "checkpoint" / "vecnormalize.pkl")):
+        if model_path.is_file():
+            break
+    else:
+        raise SystemExit(f"{run_dir} holds no model (final_model.zip or checkpoint/model.zip)")
+    probe = Run(args, kind, off_policy=False, wrap_env=_wrapper_for(args.algo))
+    venv = DummyVecEnv([probe.make_one])  # HER models load only with an env
+    norm = None
+    if normalized and norm_path.is_file():
+        venv = norm = VecNormalize.load(str(norm_path), venv)
+        norm.training = False
+    model = algo_class(cls).load(model_path, env=venv, device="cpu")
+    return args, model, norm
+
+
+def _wrapper_for(algo: str):
+    if algo == "dqn_image":
+        from rlman_ms.learning import DiscreteStepActions
+        return DiscreteStepActions
+    return None

@@ -1,0 +1,171 @@
+"""DDPG + HER on an rlman_ms task (goal observations, sparse reward), optionally with
+demonstrations as in Nair et al. 2018: a second replay buffer of demo transitions (HER-relabelled
+too), sampled beside the agent's own in every update, and a behaviour-cloning loss on the demo
+samples, filtered by the critic (Q-filter: clone a demo action only where the critic rates it
+above the policy's action).
+
+    python baselines/ddpg_her.py --env-id RlmanReachRail-v1 --seed 0 --total-steps 50000
+    python baselines/ddpg_her.py --env-id RlmanPickRail-v1 \\
+        --demos demos/RlmanPickRail-v1/scripted/trajectory.h5 --total-steps 100000
+
+Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
+training control mode with ManiSkill's replay tool first (in <out>/demos/).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+
+import common
+
+from stable_baselines3 import DDPG, HerReplayBuffer
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.utils import polyak_update
+
+
+class DDPGDemo(DDPG):
+    """DDPG as HER's authors run it (Andrychowicz et al. 2017): target Q clipped to the range a
+    -1/step reward allows, and an L2 penalty on the actor's actions (without it the actor
+    saturates at the box corners); with a demo buffer, its samples join every batch and a
+    Q-filtered BC loss pulls the actor towards the demo actions (Nair et al. 2018)."""
+
+    demo_buffer = None
+    demo_batch_size = 128
+    bc_weight = 1.0
+    action_l2 = 1.0
+    random_eps = 0.3
+
+    def _sample_action(self, learning_starts, action_noise=None, n_envs=1):
+        # HER's exploration: the noisy policy action, or with probability random_eps a uniform one
+        action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        if self.num_timesteps >= learning_starts and self.random_eps > 0:
+            pick = np.random.random(n_envs) < self.random_eps
+            if pick.any():
+                uniform = np.random.uniform(-1, 1, buffer_action.shape).astype(buffer_action.dtype)
+                buffer_action = np.where(pick[:, None], uniform, buffer_action)
+                action = self.policy.unscale_action(buffer_action)
+        return action, buffer_action
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        q_min = -1.0 / (1.0 - self.gamma)  # returns of a -1 / 0 reward lie in [q_min, 0]
+        actor_losses, critic_losses, bc_losses, kept = [], [], [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            obs, next_obs, actions = batch.observations, batch.next_observations, batch.actions
+            rewards, dones = batch.rewards, batch.dones
+            n_demo = 0
+            if self.demo_buffer is not None:
+                demo = self.demo_buffer.sample(self.demo_batch_size, env=self._vec_normalize_env)
+                n_demo = demo.actions.shape[0]
+                obs = {k: th.cat([v, demo.observations[k]]) for k, v in obs.items()}
+                next_obs = {k: th.cat([v, demo.next_observations[k]]) for k, v in next_obs.items()}
+                actions, rewards, dones = th.cat([actions, demo.actions]), th.cat([rewards, demo.rewards]), th.cat([dones, demo.dones])
+            with th.no_grad():
+                next_q = th.cat(self.critic_target(next_obs, self.actor_target(next_obs)), dim=1).min(dim=1, keepdim=True)[0]
+                target_q = (rewards + (1 - dones) * self.gamma * next_q).clamp(q_min, 0.0)
+            critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(obs, actions))
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            if self._n_updates % self.policy_delay == 0:
+                pi = self.actor(obs)
+                q_pi = self.critic.q1_forward(obs, pi)
+                actor_loss = -q_pi.mean() + self.action_l2 * (pi ** 2).mean()
+                if n_demo:
+                    with th.no_grad():
+                        demo_obs = {k: v[-n_demo:] for k, v in obs.items()}
+                        q_filter = (self.critic.q1_forward(demo_obs, actions[-n_demo:]) > q_pi[-n_demo:]).float()
+                    bc_loss = (((pi[-n_demo:] - actions[-n_demo:]) ** 2).sum(dim=1, keepdim=True) * q_filter).mean()
+                    actor_loss = actor_loss + self.bc_weight * bc_loss
+                    bc_losses.append(bc_loss.item())
+                    kept.append(q_filter.mean().item())
+                actor_losses.append(actor_loss.item())
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        if bc_losses:
+            self.logger.record("train/bc_loss", np.mean(bc_losses))
+            self.logger.record("train/q_filter_kept", np.mean(kept))
+
+
+def demo_buffer(path: str, run: common.Run, venv, n_sampled_goal: int) -> HerReplayBuffer:
+    """A HER buffer holding the demonstrations, re-run in a goal env of the training settings."""
+    from rlman_ms.demos import convert, load_goal_transitions, load_trajectories
+
+    probe = run.make_one()
+    mode = probe.unwrapped.control_mode
+    traj = load_trajectories(path, env_id=run.args.env_id)
+    file_mode = traj.control_mode
+    traj.close()
+    if file_mode != mode:
+        path = convert(path, mode, out_dir=run.out / "demos")
+    tr = load_goal_transitions(path, probe)
+    probe.close()
+    n = len(tr["action"])
+    buf = HerReplayBuffer(n + 1, venv.observation_space, venv.action_space, env=venv, device="cpu", n_envs=1,
+                          n_sampled_goal=n_sampled_goal, goal_selection_strategy="future")
+    keys = ("observation", "achieved_goal", "desired_goal")
+    for t in range(n):
+        done = bool(tr["done"][t])
+        buf.add({k: tr[k][t][None] for k in keys}, {k: tr[f"next_{k}"][t][None] for k in keys},
+                tr["action"][t][None], np.array([tr["reward"][t]]), np.array([done]),
+                [{"TimeLimit.truncated": done}])  # a demo's end is a cut, not a terminal state
+    episodes = int(tr["done"].sum())
+    print(f"demo buffer: {episodes} episodes, {n} transitions, {int(tr['success'][tr['done']].sum())} end in success")
+    return buf
+
+
+def main(argv=None):
+    p = common.build_parser("ddpg_her", __doc__, total_steps=50_000, num_envs=1, reward_mode="sparse")
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--demo-batch-size", type=int, default=128)
+    p.add_argument("--bc-weight", type=float, default=1.0, help="weight of the Q-filtered BC loss (with --demos)")
+    p.add_argument("--gamma", type=float, default=0.98)
+    p.add_argument("--action-l2", type=float, default=1.0, help="L2 penalty on the actor's actions")
+    p.add_argument("--random-eps", type=float, default=0.3, help="share of uniformly random exploration actions")
+    p.add_argument("--noise", type=float, default=0.2, help="std of the Gaussian exploration noise")
+    p.add_argument("--learning-starts", type=int, default=1000)
+    p.add_argument("--n-sampled-goal", type=int, default=4)
+    p.add_argument("--train-freq", type=int, default=10, help="env steps between updates")
+    p.add_argument("--gradient-steps", type=int, default=4, help="updates each time (0.4 per env step, as in HER)")
+    args = p.parse_args(argv)
+    args = common.finish_args(args, "ddpg_her_demos" if args.demos else "ddpg_her")
+    if args.num_envs != 1:
+        raise SystemExit("ddpg_her.py trains one env in-process (--num-envs 1)")
+    run = common.Run(args, "goal", off_policy=True)
+
+    def build(venv):
+        n_act = venv.action_space.shape[0]
+        return DDPGDemo("MultiInputPolicy", venv, learning_rate=args.lr, batch_size=args.batch_size, buffer_size=args.total_steps,
+                        learning_starts=args.learning_starts, gamma=args.gamma, tau=0.05,
+                        train_freq=args.train_freq, gradient_steps=args.gradient_steps,
+                        action_noise=NormalActionNoise(np.zeros(n_act), args.noise * np.ones(n_act)),
+                        replay_buffer_class=HerReplayBuffer,
+                        replay_buffer_kwargs=dict(n_sampled_goal=args.n_sampled_goal, goal_selection_strategy="future"),
+                        policy_kwargs=run.goal_policy_kwargs(net_arch=[256, 256, 256]), tensorboard_log=str(run.out / "tb"),
+                        seed=args.seed, device="cpu", verbose=0)
+
+    def attach_demos(model, venv):
+        model.action_l2, model.random_eps = args.action_l2, args.random_eps
+        if args.demos:
+            model.demo_buffer = demo_buffer(args.demos, run, venv, args.n_sampled_goal)
+            model.demo_batch_size, model.bc_weight = args.demo_batch_size, args.bc_weight
+
+    return common.train(run, build, lambda path, venv: DDPGDemo.load(path, env=venv, device="cpu"), after_build=attach_demos)
+
+
+if __name__ == "__main__":
+    main()

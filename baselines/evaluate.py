@@ -1,0 +1,95 @@
+"""Evaluate a trained run (its final model, or its latest checkpoint) on any task settings,
+with a video of the first few episodes.
+
+    python baselines/evaluate.py runs/RlmanReachRail-v1/ddpg_her/seed0 --episodes 50 --video 3
+    python baselines/evaluate.py RUN --randomization E6 --volume test
+
+Writes <out>/eval.json (summary), <out>/episodes.csv and <out>/video_<seed>.mp4.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+import common
+
+
+def record_video(predict, run, path: Path, seed: int):
+    import cv2
+
+    env = run.make_one(run.args.eval_volume, render_mode="rgb_array")
+    obs, _ = env.reset(seed=seed)
+    frames = []
+    while True:
+        frames.append(np.asarray(env.unwrapped.render().cpu().numpy()[0], dtype=np.uint8))
+        obs, _, term, trunc, info = env.step(predict(obs))
+        if term or trunc:
+            frames.append(np.asarray(env.unwrapped.render().cpu().numpy()[0], dtype=np.uint8))
+            break
+    env.close()
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 20, (w, h))
+    for f in frames:
+        writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    writer.release()
+    return bool(info["success"])
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", help="a run folder (with args.json)")
+    p.add_argument("--env-id", default=None, help="another task (same observation and action spaces)")
+    p.add_argument("--randomization", default=None)
+    p.add_argument("--volume", default=None, help="test volume (default: the run's --eval-volume)")
+    p.add_argument("--grasp-mode", default=None, choices=["attach", "physical"])
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--video", type=int, default=2, help="episodes to record as mp4")
+    p.add_argument("--seed", type=int, default=common.EVAL_SEED_BASE * 3, help="first test seed")
+    p.add_argument("--out", default=None, help="default: <run>/eval")
+    a = p.parse_args(argv)
+    args, model, norm = common.load_run(a.run)
+    for key in ("env_id", "randomization", "grasp_mode"):
+        if getattr(a, key) is not None:
+            setattr(args, key, getattr(a, key))
+    if a.volume is not None:
+        args.eval_volume = a.volume
+    if isinstance(args.randomization, str) and "," in args.randomization:
+        args.randomization = [v.strip() for v in args.randomization.split(",")]
+    _, kind, _, _ = common.ALGOS[args.algo]
+    run = common.Run(args, kind, off_policy=False, wrap_env=common._wrapper_for(args.algo))
+    probe = run.make_one(args.eval_volume)
+    if probe.observation_space != model.observation_space or probe.action_space != model.action_space:
+        raise SystemExit(f"{args.env_id} (these settings) has other observation/action spaces than the model was trained on")
+    probe.close()
+
+    def predict(obs):
+        if norm is not None:
+            obs = norm.normalize_obs(obs)
+        return model.predict(obs, deterministic=True)[0]
+
+    out = Path(a.out or Path(a.run) / "eval")
+    out.mkdir(parents=True, exist_ok=True)
+    rows = common.evaluate(predict, lambda: run.make_one(args.eval_volume), a.episodes, seed_base=a.seed)
+    summary = dict(run=str(a.run), env_id=args.env_id, randomization=args.randomization, volume=args.eval_volume,
+                   **common.summarise(rows))
+    with open(out / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    videos = []
+    for i in range(min(a.video, a.episodes)):
+        path = out / f"video_{a.seed + i}.mp4"
+        record_video(predict, run, path, a.seed + i)
+        videos.append(str(path))
+    summary["videos"] = videos
+    (out / "eval.json").write_text(json.dumps(summary, indent=2, default=str))
+    print(json.dumps(summary, indent=2, default=str))
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,267 @@
+"""The learning interface: single-process numpy envs for Stable-Baselines3 and the
+goal-conditioned form that HER needs.
+
+    from rlman_ms.learning import make_env
+    env = make_env("RlmanPickRail-v1", kind="goal", reward_mode="sparse")
+
+kind="state": flat float32 state vector; kind="goal": Dict(observation, achieved_goal,
+desired_goal) with a vectorised compute_reward; kind="image": the paper's 64 x 64 grey
+endoscope frame (uint8, H x W x 1). Every kind is one ManiSkill env (num_envs=1, physx_cpu) with
+numpy in and out and no batch dimension; parallelism on a CPU is several processes
+(make_vec_env, SB3's SubprocVecEnv with forkserver).
+
+Goals: achieved_goal = the task's achieved point (3, metres) followed by its success
+conditions (env.goal_conditions, 1 = met); desired_goal = the goal point followed by ones.
+compute_reward(achieved, desired) = 0 where the points lie within success_threshold and every
+achieved condition is at least the desired one, else -1: on un-relabelled transitions this is
+the env's sparse reward exactly, and it reads nothing but its goal arguments, so HER's relabelled
+goals get the right reward. (The old rlman's PickRail reward read the live grasp state instead.)
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+KINDS = ("state", "goal", "image")
+
+
+def _scalar(v):
+    """A (1,)-batched tensor / array -> numpy scalar or array without the batch dimension."""
+    if isinstance(v, torch.Tensor):
+        v = v.detach().cpu().numpy()
+    if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == 1:
+        v = v[0]
+    if isinstance(v, np.ndarray) and v.ndim == 0:
+        v = v.item()
+    return v
+
+
+def _unbatch_info(info: dict) -> dict:
+    out = {}
+    for k, v in info.items():
+        out[k] = _unbatch_info(v) if isinstance(v, dict) else _scalar(v)
+    if "success" in out:
+        out["is_success"] = bool(out["success"])  # SB3's name for it
+    return out
+
+
+def _unbatched_space(space: gym.spaces.Box) -> gym.spaces.Box:
+    return gym.spaces.Box(space.low[0], space.high[0], space.shape[1:], dtype=space.dtype)
+
+
+class _SingleEnv(gym.Wrapper):
+    """Common part: one CPU ManiSkill env -> numpy, no batch dim; optional fixed-length episodes."""
+
+    def __init__(self, env: gym.Env, ignore_terminations: bool = False):
+        super().__init__(env)
+        u = env.unwrapped
+        if u.num_envs != 1 or u.gpu_sim_enabled:
+            raise ValueError(f"{type(self).__name__} wraps one CPU env (num_envs=1, physx_cpu); got num_envs={u.num_envs}, "
+                             f"sim_backend={u.backend.sim_backend!r}. For many envs use make_vec_env (processes).")
+        self.ignore_terminations = ignore_terminations
+        self.action_space = u.single_action_space
+
+    def _flags(self, terminated, truncated):
+        term = False if self.ignore_terminations else bool(_scalar(terminated))
+        return term, bool(_scalar(truncated))
+
+
+class FlatEnv(_SingleEnv):
+    """A ManiSkill env with obs_mode="state" (or an image wrapper on top) as a plain
+    gymnasium env for SB3."""
+
+    def __init__(self, env: gym.Env, ignore_terminations: bool = False):
+        super().__init__(env, ignore_terminations)
+        self.observation_space = _unbatched_space(env.observation_space)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        return _scalar(obs), _unbatch_info(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        term, trunc = self._flags(terminated, truncated)
+        return _scalar(obs), float(_scalar(reward)), term, trunc, _unbatch_info(info)
+
+
+class GoalEnvWrapper(_SingleEnv):
+    """A ManiSkill env made with obs_mode="state_dict" as a goal-conditioned gymnasium env:
+    Dict(observation, achieved_goal, desired_goal) and compute_reward (see the module doc)."""
+
+    def __init__(self, env: gym.Env, ignore_terminations: bool = False):
+        super().__init__(env, ignore_terminations)
+        u = env.unwrapped
+        if u.obs_mode != "state_dict":
+            raise ValueError(f"GoalEnvWrapper needs obs_mode='state_dict', the env has {u.obs_mode!r}")
+        self.distance_threshold = float(u.success_threshold)
+        info = u.get_info()
+        self.condition_names = tuple(u.goal_conditions(info))
+        obs = self._goal_obs(u.get_obs(info), info)
+        box = lambda x: gym.spaces.Box(-np.inf, np.inf, x.shape, dtype=np.float32)
+        self.observation_space = gym.spaces.Dict({k: box(v) for k, v in obs.items()})
+
+    def goals(self, info: dict) -> tuple[np.ndarray, np.ndarray]:
+        """(achieved_goal, desired_goal) of the env's current state, info = env.get_info()."""
+        u = self.env.unwrapped
+        conditions = u.goal_conditions(info)
+        flags = [c.to(torch.float32)[:, None] for c in conditions.values()]
+        achieved = torch.cat([u.achieved_goal().to(torch.float32), *flags], dim=1)
+        desired = torch.cat([u.desired_goal().to(torch.float32), *[torch.ones_like(f) for f in flags]], dim=1)
+        return achieved[0].cpu().numpy(), desired[0].cpu().numpy()
+
+    def _goal_obs(self, raw_obs: dict, info: dict) -> dict:
+        from mani_skill.utils.common import flatten_state_dict
+
+        drop = set(self.env.unwrapped.GOAL_OBS_KEYS)
+        state = {"agent": raw_obs["agent"], "extra": {k: v for k, v in raw_obs["extra"].items() if k not in drop}}
+        observation = flatten_state_dict(state, use_torch=True)[0].to(torch.float32).cpu().numpy()
+        achieved, desired = self.goals(info)
+        return dict(observation=observation, achieved_goal=achieved, desired_goal=desired)
+
+    def observation_from_env(self) -> dict:
+        """The goal-dict observation of the env's current simulator state (e.g. after
+        set_state_dict), as reset/step would return it."""
+        u = self.env.unwrapped
+        info = u.get_info()
+        return self._goal_obs(u.get_obs(info), info)
+
+    def reset(self, *, seed=None, options=None):
+        raw, info = self.env.reset(seed=seed, options=options)
+        full = self.env.unwrapped.get_info()
+        return self._goal_obs(raw, full), _unbatch_info({**full, **info})
+
+    def step(self, action):
+        raw, reward, terminated, truncated, info = self.env.step(action)
+        obs = self._goal_obs(raw, info)
+        term, trunc = self._flags(terminated, truncated)
+        return obs, float(_scalar(reward)), term, trunc, _unbatch_info(info)
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
+        """Sparse reward (0 success, -1 otherwise) of goals (..., D); vectorised over leading
+        dims, reads nothing but the goals."""
+        achieved = torch.as_tensor(np.asarray(achieved_goal, dtype=np.float32))
+        desired = torch.as_tensor(np.asarray(desired_goal, dtype=np.float32))
+        if achieved.shape != desired.shape or achieved.shape[-1] != 3 + len(self.condition_names):
+            raise ValueError(f"goals must both have shape (..., {3 + len(self.condition_names)}); "
+                             f"got {tuple(achieved.shape)} and {tuple(desired.shape)}")
+        # The same float32 operation as the tasks' evaluate(): ||goal - achieved||.
+        dist = torch.linalg.norm(desired[..., :3] - achieved[..., :3], dim=-1)
+        ok = dist < self.distance_threshold
+        if self.condition_names:
+            ok = ok & (achieved[..., 3:] >= desired[..., 3:]).all(dim=-1)
+        return ok.to(torch.float32).numpy() - 1.0
+
+    def goal_distance(self, achieved_goal, desired_goal) -> np.ndarray:
+        """Distance (m) between the goal points, the conditions left out."""
+        a, d = np.asarray(achieved_goal), np.asarray(desired_goal)
+        return np.linalg.norm(d[..., :3] - a[..., :3], axis=-1)
+
+
+def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
+             render_mode: Optional[str] = None, image_size: int = 64, **env_kwargs) -> gym.Env:
+    """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
+    reward_mode, randomization, volume, grasp_mode, ..."""
+    import rlman_ms  # noqa: F401  (registers the envs)
+    from rlman_ms.wrappers import EndoscopeGreyWrapper
+
+    if kind not in KINDS:
+        raise ValueError(f"unknown env kind {kind!r}; expected one of {KINDS}")
+    for key in ("obs_mode", "num_envs", "sim_backend"):
+        if key in env_kwargs and env_kwargs[key] is not None:
+            raise ValueError(f"make_env sets {key} itself (kind={kind!r}); do not pass it")
+        env_kwargs.pop(key, None)
+    obs_mode = dict(state="state", goal="state_dict", image="rgb")[kind]
+    if kind != "image" and render_mode is None:
+        env_kwargs.setdefault("render_backend", "none")  # no Vulkan device needed for state-only work
+    env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
+    if kind == "goal":
+        env = GoalEnvWrapper(env, ignore_terminations)
+    elif kind == "image":
+        env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size), ignore_terminations)
+    else:
+        env = FlatEnv(env, ignore_terminations)
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def make_vec_env(env_id: str, num_envs: int, kind: str = "state", *, seed: int = 0, start_method: str = "forkserver",
+                 monitor: bool = True, **kwargs):
+    """num_envs processes (SB3 SubprocVecEnv, forkserver: fork hangs once SAPIEN is loaded), or
+    one in-process env (DummyVecEnv) for num_envs=1. Env i is seeded with seed + i."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    def factory(i):
+        def build():
+            env = make_env(env_id, kind, **kwargs)
+            return Monitor(env, info_keywords=("is_success",)) if monitor else env
+        return build
+
+    fns = [factory(i) for i in range(num_envs)]
+    venv = DummyVecEnv(fns) if num_envs == 1 else SubprocVecEnv(fns, start_method=start_method)
+    venv.seed(seed)
+    return venv
+
+
+class DiscreteStepActions(gym.ActionWrapper):
+    """The paper's DQN action set for reach in pd_ee_delta_pos: a full step along +x, -x, +y,
+    -y, +z, -z, or stay; the jaws stay open."""
+
+    STEPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, 0, 0]], dtype=np.float32)
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        mode = env.unwrapped.control_mode
+        if mode != "pd_ee_delta_pos":
+            raise ValueError(f"DiscreteStepActions needs control_mode='pd_ee_delta_pos', the env uses {mode!r}")
+        self.action_space = gym.spaces.Discrete(len(self.STEPS))
+
+    def action(self, action):
+        index = int(np.asarray(action).reshape(-1)[0])
+        if not 0 <= index < len(self.STEPS):
+            raise ValueError(f"discrete action {index} out of range 0..{len(self.STEPS) - 1}")
+        return np.concatenate([self.STEPS[index], [1.0]]).astype(np.float32)
+
+
+def goal_feature_extractor():
+    """SB3 features extractor class for goal observations (MultiInputPolicy): the goal points
+    enter the networks in workspace units, (p - p_home) / omega, with a fixed scale. A running
+    normaliser (VecNormalize) must not see the goals: desired goals of a task can be nearly
+    constant in some coordinate (the rail's sites all lie at one height), and HER's relabelled
+    goals would then be blown up by a tiny running std."""
+    import torch.nn as nn
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    class GoalFeatures(BaseFeaturesExtractor):
+        def __init__(self, observation_space: gym.spaces.Dict, center=(0.0, 0.0, 0.0), scale: float = 1.0):
+            dim = sum(int(np.prod(observation_space[k].shape)) for k in ("observation", "achieved_goal", "desired_goal"))
+            super().__init__(observation_space, features_dim=dim)
+            self.register_buffer("center", torch.as_tensor(center, dtype=torch.float32))
+            self.scale = float(scale)
+            self.flatten = nn.Flatten()
+
+        def _goal(self, g):
+            return torch.cat([(g[:, :3] - self.center) / self.scale, g[:, 3:]], dim=1)
+
+        def forward(self, obs):
+            return torch.cat([self.flatten(obs["observation"]), self._goal(obs["achieved_goal"]),
+                              self._goal(obs["desired_goal"])], dim=1)
+
+    return GoalFeatures
+
+
+GoalFeatures = goal_feature_extractor()
+
+
+def goal_policy_kwargs(env: gym.Env, **kwargs) -> dict:
+    """policy_kwargs that put GoalFeatures (centred on env's p_home, scaled by its omega) in front
+    of SB3's networks."""
+    u = env.unwrapped
+    center = [float(v) for v in u._home_pos.cpu().numpy().reshape(-1)[:3]]
+    return dict(features_extractor_class=GoalFeatures,
+                features_extractor_kwargs=dict(center=center, scale=float(u.workspace_half_size)), **kwargs)

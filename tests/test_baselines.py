@@ -1,0 +1,170 @@
+"""Each baseline script runs for a few hundred steps and writes its outputs; --resume continues
+a killed run; evaluate, sweep (local pool and Ray) and plot work on the results."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rlman_ms.demos.generate import generate
+
+REPO = Path(__file__).resolve().parent.parent
+BASELINES = REPO / "baselines"
+sys.path.insert(0, str(BASELINES))
+
+# tiny epochs: 1 training episode, 1 test episode
+TINY = ["--epoch-episodes", "1", "--eval-episodes", "1", "--final-eval-episodes", "2", "--no-progress"]
+
+
+def run_script(script, *args, timeout=400, check=True):
+    proc = subprocess.run([sys.executable, str(BASELINES / script), *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=REPO)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{script} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def check_outputs(out: Path, total_steps: int, episode_steps: int = 100, num_envs: int = 1):
+    rows = read_csv(out / "metrics.csv")
+    assert [int(r["epoch"]) for r in rows] == list(range(1, len(rows) + 1))
+    assert len(rows) == total_steps // (episode_steps * num_envs)
+    for r in rows:
+        assert 0 <= float(r["success_at_end"]) <= 1 and 0 <= float(r["success_once"]) <= 1
+        assert float(r["final_distance"]) >= 0 and int(r["eval_episodes"]) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["env_steps"] == total_steps and summary["epochs"] == len(rows)
+    assert set(summary["test"]) >= {"success_at_end", "success_once", "fail_once", "return", "final_distance"}
+    assert (out / "final_model.zip").is_file() and len(read_csv(out / "final_eval.csv")) >= 2
+    assert any(p.name.startswith("events.out.tfevents") for p in (out / "tb").rglob("*"))
+    return rows, summary
+
+
+@pytest.fixture(scope="module")
+def pick_demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos")
+    assert generate("RlmanPickRail-v1", 2, out, seed=0)["kept"] == 2
+    return out / "trajectory.h5"
+
+
+def test_ddpg_her_with_demos(tmp_path, pick_demos):
+    out = tmp_path / "ddpg"
+    proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--total-steps", 300, "--learning-starts", 100,
+                      "--demos", pick_demos, "--out", out, *TINY)
+    assert "demo buffer: 2 episodes" in proc.stdout and "2 end in success" in proc.stdout
+    assert (out / "demos" / "trajectory.state.pd_ee_delta_pos.physx_cpu.h5").is_file()  # converted with the replay tool
+    check_outputs(out, 300)
+
+
+def test_ppo_subprocess_envs(tmp_path):
+    out = tmp_path / "ppo"
+    run_script("ppo.py", "--env-id", "RlmanReachRail-v1", "--total-steps", 400, "--num-envs", 2, "--n-steps", 100,
+               "--batch-size", 100, "--out", out, *TINY)
+    rows, summary = check_outputs(out, 400, num_envs=2)
+    assert summary["algo"] == "ppo" and summary["reward_mode"] == "normalized_dense"
+
+
+def test_sac_her_goal_obs(tmp_path):
+    out = tmp_path / "sac"
+    run_script("sac.py", "--env-id", "RlmanReachTarget-v1", "--her", "--reward-mode", "sparse", "--total-steps", 300,
+               "--learning-starts", 100, "--out", out, *TINY)
+    assert json.loads((out / "summary.json").read_text())["algo"] == "sac_her"
+    check_outputs(out, 300)
+
+
+def test_image_dqn_and_ppo(tmp_path):
+    run_script("dqn_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--learning-starts", 50,
+               "--out", tmp_path / "dqn", *TINY)
+    check_outputs(tmp_path / "dqn", 200)
+    run_script("ppo_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--num-envs", 1, "--n-steps", 100,
+               "--batch-size", 50, "--out", tmp_path / "ppo_img", *TINY)
+    check_outputs(tmp_path / "ppo_img", 200)
+
+
+def test_resume_after_kill(tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, str(BASELINES / "ddpg_her.py"), "--env-id", "RlmanReachTarget-v1", "--total-steps", "800",
+           "--learning-starts", "100", "--out", str(out), *TINY]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 300
+    try:
+        while time.time() < deadline:
+            p = out / "checkpoint" / "progress.json"
+            if p.is_file() and json.loads(p.read_text())["epoch"] >= 3:
+                break
+            time.sleep(0.2)
+        else:
+            raise AssertionError("no checkpoint of epoch 3 appeared")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # killed mid-run, as a crash would
+        proc.wait()
+    assert not (out / "summary.json").exists()
+    at_kill = json.loads((out / "checkpoint" / "progress.json").read_text())
+    # without --resume the folder is refused, with it the run continues from the checkpoint
+    refused = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert refused.returncode != 0 and "--resume" in refused.stderr
+    done = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=400)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in done.stdout
+    rows, summary = check_outputs(out, 800)
+    assert summary["wall_time_s"] >= at_kill["wall_time_s"]
+    # a finished run is left alone
+    again = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and "finished already" in again.stdout
+
+
+def test_sweep_evaluate_and_plot(tmp_path):
+    root = tmp_path / "runs"
+    base = [sys.executable, str(BASELINES / "sweep.py"), "--env-ids", "RlmanReachTarget-v1", "--algos", "ddpg_her",
+            "--total-steps", "200", "--root", str(root)]
+    tiny = ["--", "--learning-starts", "100", *TINY]
+    first = subprocess.run(base + ["--seeds", "0", "1", "--jobs", "2"] + tiny, cwd=REPO, capture_output=True, text=True, timeout=400)
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert "2 runs to do" in first.stdout
+    # Ray: a local instance runs the grid's remaining run as a Ray task
+    ray = subprocess.run(base + ["--seeds", "0", "1", "2", "--ray", "local"] + tiny, cwd=REPO, capture_output=True, text=True, timeout=400)
+    assert ray.returncode == 0, ray.stdout + ray.stderr
+    assert "1 runs to do" in ray.stdout and "2 finished already" in ray.stdout
+    runs = sorted(root.glob("RlmanReachTarget-v1/ddpg_her/default-full/seed*"))
+    assert [r.name for r in runs] == ["seed0", "seed1", "seed2"]
+    for r in runs:
+        check_outputs(r, 200)
+    again = subprocess.run(base + ["--seeds", "0", "1", "2"] + tiny, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert "0 runs to do" in again.stdout and "3 finished already" in again.stdout
+
+    ev = run_script("evaluate.py", runs[0], "--episodes", 2, "--video", 1, "--volume", "test", "--out", tmp_path / "ev")
+    summary = json.loads((tmp_path / "ev" / "eval.json").read_text())
+    assert summary["volume"] == "test" and summary["eval_episodes"] == 2 and len(read_csv(tmp_path / "ev" / "episodes.csv")) == 2
+    video = Path(summary["videos"][0])
+    assert video.is_file() and video.stat().st_size > 10_000
+
+    run_script("plot.py", "--runs", root, "--out", tmp_path / "fig")
+    png = tmp_path / "fig" / "curves_RlmanReachTarget-v1.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = (tmp_path / "fig" / "results.md").read_text()
+    assert "| RlmanReachTarget-v1 | ddpg_her | default | full -> full | 3 |" in table
+
+
+def test_iqm_and_bootstrap():
+    from plot import bootstrap_ci, iqm
+
+    assert iqm([0, 1, 2, 3, 4, 5, 6, 100]) == pytest.approx(3.5)  # the middle half: 2, 3, 4, 5
+    lo, hi = bootstrap_ci([0.9, 0.95, 1.0, 0.85])
+    assert 0.85 <= lo <= hi <= 1.0
+
+
+def test_bad_flags_are_refused(tmp_path):
+    proc = run_script("ppo.py", "--env-id", "RlmanNoSuchTask-v1", check=False)
+    assert proc.returncode != 0 and "invalid choice" in proc.stderr
+    proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--demos", tmp_path / "missing.h5", "--total-steps", 200,
+                      "--out", tmp_path / "bad", *TINY, check=False)
+    assert proc.returncode != 0 and "demonstration file not found" in proc.stderr

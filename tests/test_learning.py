@@ -1,0 +1,98 @@
+"""The goal-conditioned interface: compute_reward is the env's sparse reward exactly, depends on
+the goals only, and the wrappers give SB3 what it expects."""
+import numpy as np
+import pytest
+
+import rlman_ms
+from rlman_ms.experts import make_expert
+from rlman_ms.learning import DiscreteStepActions, GoalEnvWrapper, make_env, make_vec_env
+
+
+@pytest.mark.parametrize("env_id", rlman_ms.ENV_IDS)
+def test_compute_reward_equals_sparse_reward(env_id):
+    env = make_env(env_id, "goal", reward_mode="sparse", ignore_terminations=True)
+    expert = make_expert(env_id)
+    rng = np.random.default_rng(0)
+    rewards, recomputed, goals = [], [], []
+    # episode 0: the expert (so that successes occur), 1: the expert with noise, 2: random actions
+    for ep, noise in enumerate((0.0, 0.6, None)):
+        obs, info = env.reset(seed=ep)
+        assert env.observation_space.contains(obs)
+        while True:
+            a = rng.uniform(-1, 1, env.action_space.shape) if noise is None else \
+                np.clip(expert(env).cpu().numpy()[0] + noise * rng.normal(size=env.action_space.shape), -1, 1)
+            obs, r, term, trunc, info = env.step(a.astype(np.float32))
+            rewards.append(r)
+            recomputed.append(float(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)))
+            goals.append((obs["achieved_goal"], obs["desired_goal"]))
+            assert (r == 0) == info["success"]
+            if trunc:
+                break
+    rewards, recomputed = np.array(rewards), np.array(recomputed)
+    assert np.array_equal(rewards, recomputed)
+    assert (rewards == 0).sum() >= 5 and (rewards == -1).sum() >= 5
+    # vectorised over a batch, and from the goals alone (no info)
+    ach, des = np.stack([g[0] for g in goals]), np.stack([g[1] for g in goals])
+    assert np.array_equal(env.compute_reward(ach, des, None), rewards)
+    assert np.array_equal(env.compute_reward(ach[None], des[None], None)[0], rewards)
+    # relabelled: every achieved goal is its own success, conditions included
+    assert np.all(env.compute_reward(ach, ach, None) == 0)
+    env.close()
+
+
+def test_goal_obs_leaves_the_desired_goal_out_of_the_observation():
+    env = make_env("RlmanReachTarget-v1", "goal", seed=0)
+    obs, _ = env.reset(seed=3)
+    goal = obs["desired_goal"]
+    u = env.unwrapped
+    norm_goal = ((goal - u._home_pos[0].numpy()) / u.workspace_half_size).astype(np.float32)
+    # the flat observation does not carry the goal (relabelled goals would contradict it)
+    assert not any(np.allclose(obs["observation"][i:i + 3], norm_goal) for i in range(len(obs["observation"]) - 2))
+    assert env.compute_reward(obs["achieved_goal"], goal) == -1
+    with pytest.raises(ValueError, match="shape"):
+        env.compute_reward(obs["achieved_goal"][:2], goal[:2])
+
+
+def test_conditions_gate_the_reward():
+    env = make_env("RlmanPickRail-v1", "goal", seed=0)
+    obs, _ = env.reset(seed=0)
+    assert env.condition_names == ("grasped",)
+    at_site = obs["desired_goal"].copy()
+    at_site[3] = 0.0  # the tool at the site, not grasping
+    assert env.compute_reward(at_site, obs["desired_goal"]) == -1
+    at_site[3] = 1.0
+    assert env.compute_reward(at_site, obs["desired_goal"]) == 0
+
+
+def test_state_and_image_kinds_and_errors():
+    env = make_env("RlmanReachRail-v1", "state", seed=1)
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == env.observation_space.shape and obs.dtype == np.float32
+    obs, r, term, trunc, info = env.step(env.action_space.sample())
+    assert isinstance(r, float) and isinstance(term, bool) and "is_success" in info
+    env.close()
+    with pytest.raises(ValueError, match="unknown env kind"):
+        make_env("RlmanReachRail-v1", "pixels")
+    with pytest.raises(ValueError, match="obs_mode"):
+        make_env("RlmanReachRail-v1", "state", obs_mode="rgb")
+    img = DiscreteStepActions(make_env("RlmanReachTarget-v1", "image", seed=0))
+    obs, _ = img.reset(seed=0)
+    assert obs.shape == (64, 64, 1) and obs.dtype == np.uint8 and img.observation_space.contains(obs)
+    tcp0 = img.unwrapped.agent.tcp_pos.clone()
+    img.step(0)  # +x
+    assert (img.unwrapped.agent.tcp_pos - tcp0)[0, 0] > 0.003
+    with pytest.raises(ValueError, match="out of range"):
+        img.step(7)
+    img.close()
+
+
+def test_subprocess_vec_env():
+    venv = make_vec_env("RlmanReachTarget-v1", 2, "goal", seed=5, reward_mode="sparse")
+    obs = venv.reset()
+    assert obs["observation"].shape[0] == 2
+    obs, rewards, dones, infos = venv.step(np.zeros((2, 4), np.float32))
+    assert rewards.shape == (2,)
+    # HER calls compute_reward through the VecEnv
+    r = venv.env_method("compute_reward", obs["achieved_goal"], obs["desired_goal"], infos, indices=[0])[0]
+    assert np.array_equal(r, rewards)
+    venv.close()
