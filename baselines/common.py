@@ -414,6 +414,8 @@ ALGOS = {
     "sac_her": ("sac.py", "goal", "SAC", True),
     "ddpg_her": ("ddpg_her.py", "goal", "DDPGDemo", True),
     "ddpg_her_demos": ("ddpg_her.py", "goal", "DDPGDemo", True),
+    "td3_her": ("ddpg_her.py", "goal", "DDPGDemo", True),
+    "td3_her_demos": ("ddpg_her.py", "goal", "DDPGDemo", True),
     "dqn_image": ("dqn_image.py", "image", "DQN", False),
     "ppo_image": ("ppo_image.py", "image", "PPO", False),
 }

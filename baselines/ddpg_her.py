@@ -19,13 +19,14 @@ import torch.nn.functional as F
 
 import common
 
-from stable_baselines3 import DDPG, HerReplayBuffer
+from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import polyak_update
 
 
-class DDPGDemo(DDPG):
-    """DDPG as HER's authors run it (Andrychowicz et al. 2017): target Q clipped to the range a
+class DDPGDemo(TD3):
+    """DDPG (TD3's machinery with one critic, no policy delay, no target smoothing; or TD3 with
+    --td3) as HER's authors run it (Andrychowicz et al. 2017): target Q clipped to the range a
     -1/step reward allows, and an L2 penalty on the actor's actions (without it the actor
     saturates at the box corners); with a demo buffer, its samples join every batch and a
     Q-filtered BC loss pulls the actor towards the demo actions (Nair et al. 2018)."""
@@ -65,7 +66,11 @@ class DDPGDemo(DDPG):
                 next_obs = {k: th.cat([v, demo.next_observations[k]]) for k, v in next_obs.items()}
                 actions, rewards, dones = th.cat([actions, demo.actions]), th.cat([rewards, demo.rewards]), th.cat([dones, demo.dones])
             with th.no_grad():
-                next_q = th.cat(self.critic_target(next_obs, self.actor_target(next_obs)), dim=1).min(dim=1, keepdim=True)[0]
+                next_actions = self.actor_target(next_obs)
+                if self.target_noise_clip > 0:  # TD3's target policy smoothing
+                    noise = (th.randn_like(next_actions) * self.target_policy_noise).clamp(-self.target_noise_clip, self.target_noise_clip)
+                    next_actions = (next_actions + noise).clamp(-1, 1)
+                next_q = th.cat(self.critic_target(next_obs, next_actions), dim=1).min(dim=1, keepdim=True)[0]
                 target_q = (rewards + (1 - dones) * self.gamma * next_q).clamp(q_min, 0.0)
             critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(obs, actions))
             critic_losses.append(critic_loss.item())
@@ -129,6 +134,7 @@ def demo_buffer(path: str, run: common.Run, venv, n_sampled_goal: int) -> HerRep
 
 def main(argv=None):
     p = common.build_parser("ddpg_her", __doc__, total_steps=50_000, num_envs=1, reward_mode="sparse")
+    p.add_argument("--td3", action="store_true", help="TD3 instead of DDPG: twin critics, delayed actor, target smoothing")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--demo-batch-size", type=int, default=128)
@@ -142,21 +148,23 @@ def main(argv=None):
     p.add_argument("--train-freq", type=int, default=10, help="env steps between updates")
     p.add_argument("--gradient-steps", type=int, default=4, help="updates each time (0.4 per env step, as in HER)")
     args = p.parse_args(argv)
-    args = common.finish_args(args, "ddpg_her_demos" if args.demos else "ddpg_her")
+    args = common.finish_args(args, ("td3" if args.td3 else "ddpg") + ("_her_demos" if args.demos else "_her"))
     if args.num_envs != 1:
         raise SystemExit("ddpg_her.py trains one env in-process (--num-envs 1)")
     run = common.Run(args, "goal", off_policy=True)
 
     def build(venv):
         n_act = venv.action_space.shape[0]
+        twin = dict(policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5) if args.td3 else \
+            dict(policy_delay=1, target_policy_noise=0.1, target_noise_clip=0.0)
         return DDPGDemo("MultiInputPolicy", venv, learning_rate=args.lr, batch_size=args.batch_size, buffer_size=args.total_steps,
                         learning_starts=args.learning_starts, gamma=args.gamma, tau=0.05,
                         train_freq=args.train_freq, gradient_steps=args.gradient_steps,
                         action_noise=NormalActionNoise(np.zeros(n_act), args.noise * np.ones(n_act)),
                         replay_buffer_class=HerReplayBuffer,
                         replay_buffer_kwargs=dict(n_sampled_goal=args.n_sampled_goal, goal_selection_strategy="future"),
-                        policy_kwargs=run.goal_policy_kwargs(net_arch=[256, 256, 256]), tensorboard_log=str(run.out / "tb"),
-                        seed=args.seed, device="cpu", verbose=0)
+                        policy_kwargs=run.goal_policy_kwargs(net_arch=[256, 256, 256], n_critics=2 if args.td3 else 1),
+                        tensorboard_log=str(run.out / "tb"), seed=args.seed, device="cpu", verbose=0, **twin)
 
     def attach_demos(model, venv):
         model.action_l2, model.random_eps = args.action_l2, args.random_eps

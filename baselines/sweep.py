@@ -9,7 +9,7 @@
 Each run lands in <root>/<env>/<algo>/<preset>-<volume>/seed<k>. A finished run (summary.json)
 is skipped; an unfinished one resumes from its checkpoint. Locally the runs go through a process
 pool of --jobs workers; with --ray ADDRESS ("local" starts a local Ray instance, "auto" joins a
-running one) each run is a Ray task with one CPU. ddpg_her_demos takes the task's shipped
+running one) each run is a Ray task with one CPU. ddpg_her_demos / td3_her_demos take the task's shipped
 demonstrations (demos/<env>/scripted/trajectory.h5). Anything after `--` goes to every run.
 """
 from __future__ import annotations
@@ -44,8 +44,10 @@ def command(env_id, algo, preset, volume, seed, out: Path, opts) -> list[str]:
         cmd += ["--eval-volume", opts.eval_volume]
     if opts.total_steps:
         cmd += ["--total-steps", str(opts.total_steps)]
-    if algo == "ddpg_her_demos":
+    if algo.endswith("_her_demos"):
         cmd += ["--demos", str(REPO / "demos" / env_id / "scripted" / "trajectory.h5")]
+    if algo.startswith("td3_"):
+        cmd += ["--td3"]
     if algo == "sac_her":
         cmd += ["--her", "--reward-mode", "sparse"]
     return cmd + list(opts.extra)
