@@ -147,8 +147,9 @@ class PickPlaceExpert(Expert):
 
 class KidneyExpert(Expert):
     """RetrieveRailKidney in pd_ee_delta_pose: grasp the rail as PickPlaceExpert does, lift it
-    over the kidney, turn it so its base faces the surface (base up-axis onto the site's
-    normal), bring the base above the site along the normal, then down onto it."""
+    over the kidney, turn it into the env's placement orientation (base up-axis on the site's
+    normal, turned about it to where the tool stays inside its joint limits), bring the base
+    above the site along the normal, then down onto it."""
 
     standoff = 0.012  # pre-place point along the surface normal
     clearance = 0.015  # crossing height above the kidney's top, for the rail's base
@@ -159,21 +160,20 @@ class KidneyExpert(Expert):
         self.pick = PickPlaceExpert(carry=False)
 
     def act(self, env) -> torch.Tensor:
-        from rlman_ms.utils.quat import quat_z_axis
+        from rlman_ms.utils.quat import quat_to_matrix, quat_z_axis
 
         u = env.unwrapped
         tcp, site = u.agent.tcp_pos, u.grasp_site_pos
         grasped = u.is_grasped() & (torch.linalg.norm(site - tcp, dim=1) < 0.004)
-        # Before the grasp: the pick expert's position steps, no rotation.
+        # Before the grasp: the pick expert's position steps, turning the tool back to pointing
+        # down (its orientation drifts where the IK meets a wrist limit on the way).
         pick = self._pick_action(env)
-        # After: rotate the rail's up axis onto the normal and carry the base to the site.
+        # After: turn the rail into the placement orientation and carry the base to the site.
         target_p, target_n = u.target_site
         rail = u.rail.pose
+        rotvec = _rotvec_between(u.placement_rail_rotation, quat_to_matrix(rail.q))
         up = quat_z_axis(rail.q)
-        axis = torch.linalg.cross(up, target_n, dim=-1)
-        sin = torch.linalg.norm(axis, dim=1, keepdim=True)
-        angle = torch.atan2(sin, (up * target_n).sum(-1, keepdim=True))
-        rotvec = axis / sin.clamp_min(1e-9) * angle
+        angle = torch.arccos((up * target_n).sum(-1, keepdim=True).clamp(-1.0, 1.0))  # normal error
         base = rail.p
         pre = target_p + target_n * self.standoff
         aligned = angle[:, 0] < math.radians(2.0)
@@ -183,12 +183,11 @@ class KidneyExpert(Expert):
         via = PickPlaceExpert._via(base, pre, cross_z, 0.003)
         goal = torch.where((aligned & at_pre)[:, None] | self._on_final(u, base, target_p, target_n)[:, None], place, via)
         # The tool turns about the tcp, which carries the base around it: compensate.
-        rot_step = rotvec * (0.1 / torch.linalg.norm(rotvec, dim=1, keepdim=True).clamp_min(0.1))  # <= 0.1 rad
+        rot_step = _capped_turn(rotvec)
         swing = _rotate_vec(rot_step, base - tcp) - (base - tcp)
         delta = goal - base - swing
         arm = straight_step(delta, u.step_size)
-        rot = -rot_step / 0.1  # ManiSkill's pose controller turns by -0.1 rad per +1 of action
-        carry = torch.cat([arm, rot, -torch.ones(arm.shape[0], 1, device=arm.device)], dim=1)
+        carry = torch.cat([arm, _turn_action(rot_step), -torch.ones(arm.shape[0], 1, device=arm.device)], dim=1)
         return torch.where(grasped[:, None], carry, pick)
 
     @staticmethod
@@ -200,9 +199,42 @@ class KidneyExpert(Expert):
         return (along < KidneyExpert.standoff + 0.001) & (across < 0.0015)
 
     def _pick_action(self, env):
-        """PickPlaceExpert's approach-and-close step as a 7-D pose action (no rotation)."""
+        """PickPlaceExpert's approach-and-close step as a 7-D pose action, turning the tool
+        towards its home orientation (pointing down; the tcp is the centre of the turn)."""
+        from rlman_ms.robot import kinematics as kin
+        from rlman_ms.robot.psm import home_qpos
+        from rlman_ms.utils.quat import quat_to_matrix
+
         a = self.pick.act(env)
-        return torch.cat([a[:, :3], torch.zeros_like(a[:, :3]), a[:, 3:]], dim=1)
+        tcp_q = env.unwrapped.agent.tcp.pose.q
+        home = torch.as_tensor(home_qpos()[None, :6], dtype=torch.float64, device=tcp_q.device)
+        home_rot = kin.tcp_pose_matrix(home)[:, :3, :3].to(tcp_q.dtype).expand(len(tcp_q), 3, 3)
+        turn = _turn_action(_capped_turn(_rotvec_between(home_rot, quat_to_matrix(tcp_q))))
+        return torch.cat([a[:, :3], turn, a[:, 3:]], dim=1)
+
+
+ROT_STEP = 0.1
+"""Radians the pose controller turns per unit of rotation action (the agent's rot_step_size)."""
+
+
+def _rotvec_between(goal: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+    """World-frame rotation vectors (B, 3) that turn rotation matrices current onto goal."""
+    from mani_skill.utils.geometry.rotation_conversions import (
+        matrix_to_quaternion, quaternion_to_axis_angle, standardize_quaternion)
+
+    turn = goal @ current.transpose(1, 2)
+    return quaternion_to_axis_angle(standardize_quaternion(matrix_to_quaternion(turn)))
+
+
+def _capped_turn(rotvec: torch.Tensor) -> torch.Tensor:
+    """rotvec shortened to at most ROT_STEP (direction kept)."""
+    return rotvec * (ROT_STEP / torch.linalg.norm(rotvec, dim=1, keepdim=True).clamp_min(ROT_STEP))
+
+
+def _turn_action(rot_step: torch.Tensor) -> torch.Tensor:
+    """The rotation action for a turn of rot_step: ManiSkill's pose controller turns by
+    -ROT_STEP per +1 of action."""
+    return -rot_step / ROT_STEP
 
 
 def _rotate_vec(rotvec: torch.Tensor, v: torch.Tensor) -> torch.Tensor:

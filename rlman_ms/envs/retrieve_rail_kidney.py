@@ -17,7 +17,8 @@ from rlman_ms import geometry as geo
 from rlman_ms import randomization as rnd
 from rlman_ms.assets import asset_dir
 from rlman_ms.envs.rail_base import RlmanRailGraspEnv
-from rlman_ms.utils.quat import quat_rotate, quat_z_axis
+from rlman_ms.robot import kinematics as kin
+from rlman_ms.utils.quat import quat_conj, quat_rotate, quat_to_matrix, quat_z_axis
 
 NORMAL_TOLERANCE_DEG = 10.0
 """Suction holds when the base normal is within 10 degrees of the surface normal."""
@@ -28,6 +29,22 @@ KIDNEY_PITCH = (math.radians(-20.0), math.radians(20.0))
 KIDNEY_ROLL = (math.radians(-30.0), math.radians(30.0))
 KIDNEY_YAW = (math.radians(-89.0), 0.0)
 KIDNEY_SHIFT = 0.01
+KIDNEY_POSE_CANDIDATES = 8
+"""Kidney poses drawn per episode (batched); the first whose target site is in reach is used."""
+PLACE_APPROACH = 0.015
+"""A target site is in reach when the base can be held on it and this far out along its
+normal (the approach the expert comes down)."""
+REACH_MARGIN = 0.02
+"""Joint-limit margin of that check, rad: the grasp is not exact."""
+COMFORT_MARGIN = 0.15
+"""Joint margin, rad, that placement_rotation accepts before turning the rail least."""
+PLACEMENT_YAWS = 16
+"""Turns of the rail about the surface normal tried for the placement (22.5 deg apart)."""
+TOOL_START_CANDIDATES = 16
+"""Tool starts drawn per episode (batched); the first one clear of the kidney is used."""
+TOOL_START_CLEARANCE = 0.005
+"""A tool start keeps its jaws and shaft this far outside the kidney's convex hull."""
+TOOL_RADIUS = 0.0042
 
 
 def _load_sites():
@@ -48,7 +65,10 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
 
     **Randomisations** (default `["target", "kidney_pose"]`): `target` (which of the 5 sites),
     `kidney_pose`, `grasp_site` (one of the 4 central sites), `tool_pos`. Presets E1..E6: their `grasp_site`, `tool_pos`
-    and `target` entries; a preset's `target` also randomises `kidney_pose`.
+    and `target` entries; a preset's `target` also randomises `kidney_pose`. A random tool start
+    keeps the tool (jaws and shaft up to the RCM) 5 mm outside the kidney's convex hull: of 16
+    draws in the volume, the first clear one is used (a start inside or touching the kidney
+    jams the tool against the triangle mesh).
 
     **Success:** base centre within 3 mm of the site, base normal within 10 deg of the surface
     normal, base touching the surface (within 3 mm along the normal). **Fail:** the rail left
@@ -84,19 +104,29 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
         self.kidney = builder.build_kinematic(name="kidney")
         import trimesh
 
-        hull = trimesh.load(mesh_path, force="mesh").convex_hull.vertices
+        hull = trimesh.load(mesh_path, force="mesh").convex_hull
         dev = self.device
-        self._kidney_hull = torch.tensor(hull, dtype=torch.float32, device=dev)
+        self._kidney_hull = torch.tensor(hull.vertices, dtype=torch.float32, device=dev)
+        # the hull's face planes n . x = d (kidney frame): the signed distance is their maximum
+        self._hull_normals = torch.tensor(hull.face_normals, dtype=torch.float32, device=dev)
+        self._hull_offsets = (self._hull_normals * torch.tensor(hull.vertices[hull.faces[:, 0]], dtype=torch.float32, device=dev)).sum(-1)
         sites, normals = _load_sites()
         self._site_local = torch.tensor(sites, dtype=torch.float32, device=dev)
         self._normal_local = torch.tensor(normals, dtype=torch.float32, device=dev)
         self.target_idx = torch.zeros(self.num_envs, dtype=torch.long, device=dev)
         self.kidney_top = torch.full((self.num_envs,), float(geo.KIDNEY_SIZE[2]), device=dev)
+        start = torch.tensor(geo.KIDNEY_RAIL_START, device=dev)
+        self._rail_start_rot = quat_to_matrix(start[None, 3:])[0]
+        self._home_tool_rot = kin.tcp_pose_matrix(self._home_qpos[None, :6].double())[0, :3, :3].float()
 
     def _draw_uniforms(self, env_idx):
         u = super()._draw_uniforms(env_idx)
-        extra = self._batched_episode_rng[env_idx].uniform(size=5)
-        u["kidney_pose"] = torch.as_tensor(np.asarray(extra).reshape(len(env_idx), 5), dtype=torch.float32, device=self.device)
+        b, n_pose = len(env_idx), 5 * KIDNEY_POSE_CANDIDATES
+        n = n_pose + (TOOL_START_CANDIDATES - 1) * 4
+        extra = self._batched_episode_rng[env_idx].uniform(size=n)
+        extra = torch.as_tensor(np.asarray(extra).reshape(b, n), dtype=torch.float32, device=self.device)
+        u["kidney_pose"] = extra[:, :n_pose].reshape(b, KIDNEY_POSE_CANDIDATES, 5)
+        u["tool_pos_candidates"] = extra[:, n_pose:].reshape(b, TOOL_START_CANDIDATES - 1, 4)
         return u
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
@@ -104,24 +134,114 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
         b = len(env_idx)
         dev = self.device
         u = self._episode_uniforms
-        if "kidney_pose" in self.randomized:
-            k = u["kidney_pose"]
-            lo = torch.tensor([KIDNEY_PITCH[0], KIDNEY_ROLL[0], KIDNEY_YAW[0]], device=dev)
-            hi = torch.tensor([KIDNEY_PITCH[1], KIDNEY_ROLL[1], KIDNEY_YAW[1]], device=dev)
-            q = rnd.euler_xyz_to_quat(lo + (hi - lo) * k[:, :3])
-            xy = torch.as_tensor(geo.KIDNEY_POS[:2], dtype=torch.float32, device=dev) + (2 * k[:, 3:5] - 1) * KIDNEY_SHIFT
-        else:
-            q = torch.tensor([1.0, 0.0, 0.0, 0.0], device=dev).expand(b, 4)
-            xy = torch.as_tensor(geo.KIDNEY_POS[:2], dtype=torch.float32, device=dev).expand(b, 2)
-        hull = quat_rotate(q[:, None], self._kidney_hull[None].expand(b, -1, -1))
-        z = geo.TABLE_TOP_Z - hull[..., 2].min(dim=1).values
-        self.kidney.set_pose(Pose.create_from_pq(torch.cat([xy, z[:, None]], dim=1), q))
-        self.kidney_top[env_idx] = z + hull[..., 2].max(dim=1).values
         if "target" in self.randomized:
             site = (u["target"][:, 0] * len(self._site_local)).long().clamp_max(len(self._site_local) - 1)
         else:
             site = torch.zeros(b, dtype=torch.long, device=dev)
         self.target_idx[env_idx] = site
+        if "kidney_pose" in self.randomized:
+            draws = u["kidney_pose"]  # (b, C, 5)
+            c = draws.shape[1]
+            p, q, top = self._kidney_pose(draws.reshape(b * c, 5))
+            ok = self._placement_in_reach(p, q, site.repeat_interleave(c), self.grasp_site_idx[env_idx].repeat_interleave(c))
+            first = torch.argmax(ok.reshape(b, c).int(), dim=1) + torch.arange(b, device=dev) * c
+            p, q, top = p[first], q[first], top[first]
+        else:
+            p, q, top = self._kidney_pose(None, b)
+        self.kidney.set_pose(Pose.create_from_pq(p, q))
+        self.kidney_top[env_idx] = top
+        if "tool_pos" in self.randomized:
+            self.set_tool_start(env_idx, self._tool_start_clear_of_kidney(p, q))
+
+    def _kidney_pose(self, draws: torch.Tensor | None, b: int = 0):
+        """Kidney position (N, 3), orientation (N, 4) and top height (N,) from uniforms (N, 5),
+        or the nominal pose (b of them) for None; lifted so that it rests on the table."""
+        dev = self.device
+        if draws is not None:
+            lo = torch.tensor([KIDNEY_PITCH[0], KIDNEY_ROLL[0], KIDNEY_YAW[0]], device=dev)
+            hi = torch.tensor([KIDNEY_PITCH[1], KIDNEY_ROLL[1], KIDNEY_YAW[1]], device=dev)
+            q = rnd.euler_xyz_to_quat(lo + (hi - lo) * draws[:, :3])
+            xy = torch.as_tensor(geo.KIDNEY_POS[:2], dtype=torch.float32, device=dev) + (2 * draws[:, 3:5] - 1) * KIDNEY_SHIFT
+        else:
+            q = torch.tensor([1.0, 0.0, 0.0, 0.0], device=dev).expand(b, 4)
+            xy = torch.as_tensor(geo.KIDNEY_POS[:2], dtype=torch.float32, device=dev).expand(b, 2)
+        hull = quat_rotate(q[:, None], self._kidney_hull[None].expand(len(q), -1, -1))
+        z = geo.TABLE_TOP_Z - hull[..., 2].min(dim=1).values
+        return torch.cat([xy, z[:, None]], dim=1), q, z + hull[..., 2].max(dim=1).values
+
+    def placement_rotation(self, site_p: torch.Tensor, normal: torch.Tensor, grasp_idx: torch.Tensor):
+        """The rail's orientation (N, 3, 3) for placing its base on a site, and the tool's joint
+        margin there (N,): up axis on the surface normal, turned about it to one of
+        PLACEMENT_YAWS. The margin is the smallest distance of a rotary joint to a limit (rad;
+        negative past one, -inf with the insertion out of range) of the tool holding the rail
+        at grasp_idx as grasped at its start (tool pointing down), with the base on the site
+        and PLACE_APPROACH out along the normal. Of the yaws with COMFORT_MARGIN (or the best
+        margin there is), the one nearest the rail's start orientation: the least turn keeps a
+        friction grasp."""
+        n_pts, dev = len(site_p), site_p.device
+        # in-plane reference direction: towards the RCM (any vector not along the normal)
+        to_rcm = torch.as_tensor(geo.RCM_POS, dtype=site_p.dtype, device=dev) - site_p
+        ref = to_rcm - (to_rcm * normal).sum(-1, keepdim=True) * normal
+        ref = ref / torch.linalg.norm(ref, dim=-1, keepdim=True).clamp_min(1e-9)
+        yaw = torch.arange(PLACEMENT_YAWS, device=dev) * (2 * math.pi / PLACEMENT_YAWS)
+        y = torch.cos(yaw)[None, :, None] * ref[:, None] + torch.sin(yaw)[None, :, None] * torch.linalg.cross(normal, ref, dim=-1)[:, None]
+        n = normal[:, None].expand_as(y)
+        rot = torch.stack([torch.linalg.cross(y, n, dim=-1), y, n], dim=-1)  # (N, K, 3, 3)
+        tool_rot = (rot @ self._rail_start_rot.T @ self._home_tool_rot).double().reshape(-1, 3, 3)
+        grasp = (rot @ self.rail.site_offsets[grasp_idx][:, None, :, None])[..., 0]
+        rcm = torch.as_tensor(geo.RCM_POS, dtype=torch.float64, device=dev)
+        home = self._home_qpos[None, :6].double().expand(len(tool_rot), 6)
+        lower = torch.as_tensor(kin.ARM_LOWER, device=dev)
+        upper = torch.as_tensor(kin.ARM_UPPER, device=dev)
+        rotary = torch.tensor([0, 1, 3, 4, 5], device=dev)
+        margin = torch.full((n_pts, PLACEMENT_YAWS), math.inf, dtype=torch.float64, device=dev)
+        for out in (0.0, PLACE_APPROACH):
+            tcp = (site_p[:, None] + normal[:, None] * out + grasp).double().reshape(-1, 3) - rcm
+            q = kin.inverse_kinematics(tcp, tool_rot, q_reference=home, clip_to_limits=False)
+            m = torch.minimum(q - lower, upper - q)
+            m_rot = m[:, rotary].min(dim=1).values.masked_fill(m[:, 2] < 0, -math.inf)
+            margin = torch.minimum(margin, m_rot.reshape(n_pts, PLACEMENT_YAWS))
+        # the least turn from the rail's start orientation among the comfortable yaws
+        wanted = torch.minimum(margin.max(dim=1, keepdim=True).values, torch.tensor(COMFORT_MARGIN, dtype=margin.dtype, device=dev))
+        cos_turn = ((rot @ self._rail_start_rot.T).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
+        best = torch.where(margin >= wanted, cos_turn, torch.full_like(cos_turn, -2.0)).argmax(dim=1)
+        rows = torch.arange(n_pts, device=dev)
+        return rot[rows, best], margin[rows, best].float()
+
+    @property
+    def placement_rail_rotation(self) -> torch.Tensor:
+        """(B, 3, 3) placement_rotation for this episode's target site and grasp site."""
+        site_p, site_n = self.target_site
+        return self.placement_rotation(site_p, site_n, self.grasp_site_idx)[0]
+
+    def _placement_in_reach(self, kidney_p, kidney_q, target_idx, grasp_idx) -> torch.Tensor:
+        """(N,) whether a kidney pose puts the target site within reach: placement_rotation's
+        joint margin is at least REACH_MARGIN."""
+        site_p = kidney_p + quat_rotate(kidney_q, self._site_local[target_idx])
+        normal = quat_rotate(kidney_q, self._normal_local[target_idx])
+        return self.placement_rotation(site_p, normal, grasp_idx)[1] >= REACH_MARGIN
+
+    def _tool_start_clear_of_kidney(self, kidney_p: torch.Tensor, kidney_q: torch.Tensor) -> torch.Tensor:
+        """(B, 3) the first of the episode's tool-start draws whose tool, pointing down, stays
+        TOOL_START_CLEARANCE outside the kidney's hull (the first draw if none does)."""
+        u = self._episode_uniforms
+        draws = torch.cat([u["tool_pos"][:, None], u["tool_pos_candidates"]], dim=1)  # (B, C, 4)
+        b, c = draws.shape[:2]
+        tcp = self.sample_tool_start(draws.reshape(b * c, 4)).reshape(b, c, 3)
+        # jaws up to the wrist-pitch axis, then the shaft to the RCM
+        wrist = tcp.clone()
+        wrist[..., 2] += kin.TOOL_TIP_LENGTH + kin.PSM_DH[5].a
+        rcm = torch.as_tensor(geo.RCM_POS, dtype=tcp.dtype, device=tcp.device)
+        jaw_t = torch.linspace(0.0, 1.0, 6, device=tcp.device)[:, None]
+        shaft_t = torch.linspace(0.0, 1.0, 24, device=tcp.device)[:, None]  # about every 4 mm
+        jaws = tcp[:, :, None] + (wrist - tcp)[:, :, None] * jaw_t
+        shaft = wrist[:, :, None] + (rcm - wrist)[:, :, None] * shaft_t
+        pts = torch.cat([jaws, shaft], dim=2).reshape(b, -1, 3)
+        local = quat_rotate(quat_conj(kidney_q)[:, None], pts - kidney_p[:, None])
+        dist = (local @ self._hull_normals.T - self._hull_offsets).max(dim=-1).values.reshape(b, c, -1)
+        clear = (dist > TOOL_RADIUS + TOOL_START_CLEARANCE).all(dim=-1)
+        first = torch.argmax(clear.int(), dim=1)
+        return tcp[torch.arange(b, device=tcp.device), first]
 
     def _rail_start_pose(self, env_idx: torch.Tensor) -> Pose:
         start = torch.tensor(geo.KIDNEY_RAIL_START, device=self.device)
