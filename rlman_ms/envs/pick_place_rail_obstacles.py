@@ -2,6 +2,7 @@
 anatomy, whose centroids and volumes are context in the state (the paper's context experiment)."""
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,7 @@ from mani_skill.utils.structs.pose import Pose
 
 from rlman_ms import geometry as geo
 from rlman_ms.envs.pick_place_rail import RlmanPickPlaceRailEnv
-from rlman_ms.utils.quat import quat_rotate, quat_to_matrix
+from rlman_ms.utils.quat import quat_mul, quat_rotate, quat_to_matrix
 
 OBSTACLE_SIDES = ((0.030, 0.030, 0.030), (0.010, 0.020, 0.040), (0.040, 0.010, 0.010))
 """Reference sides l0 (x, y, z) of the old scene's three obstacles, metres."""
@@ -26,6 +27,9 @@ CLEARANCE = 0.006
 """Obstacles keep this far from the rail, the tool and the placed rail at reset."""
 TILTED_RAIL_CLEARANCE = 0.014
 """A tilted rail's predicted resting footprint is within about 6.5 mm of where it lands."""
+GRASP_SWING_DEG = (0.0, -5.0, 10.0, 20.0, 30.0, 38.0)
+"""Turns (deg, away from the x axis) of the rail about its grasp site sampled when the jaws
+close; the first is the rail as it lies."""
 CONTACT_MARGIN = 0.0005
 """A tool or rail surface closer than this to an obstacle counts as a collision."""
 PARK_POS = (0.0, 0.35, -0.5)
@@ -66,7 +70,10 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
     """**Task:** PickPlaceRail with three cuboid obstacles (old-scene sides 30x30x30, 10x20x40 and
     40x10x10 mm, each side re-drawn in l0 +- 2 mm every reset), placed near the carry path
     between the rail and the target, never overlapping the rail, the tool, the target or the
-    rail's footprint when placed at the target. Each obstacle is tiled exactly by 8 kinematic
+    rail's footprint when placed at the target. The jaws closing on a post turn a rail that
+    lies away from the x axis further round (up to about 30 deg): obstacles also keep clear of
+    that swing, there and at the target (an obstacle inside it is hit by the grasp itself, which
+    no expert acting in pd_ee_delta_pos can avoid). Each obstacle is tiled exactly by 8 kinematic
     boxes, so what is rendered, what collides and the state's centroid and volume agree.
 
     **State** adds per obstacle its centroid (normalised like positions) and volume / omega^3.
@@ -133,6 +140,20 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         rest_p = torch.cat([p[:, :2], torch.full_like(p[:, :1], geo.TABLE_TOP_Z)], dim=1)
         return Pose.create_from_pq(rest_p, flat_q)
 
+    def _grasp_swing_poses(self, rest: Pose, site: torch.Tensor) -> list[Pose]:
+        """The rail's poses as the jaws close on a post: they turn a rail lying at a yaw away
+        from the world x axis further round about the site, towards +-90 deg (seen up to about
+        30 deg); GRASP_SWING_DEG samples that swing (the first is the rest pose)."""
+        yaw = 2 * torch.atan2(rest.q[:, 3], rest.q[:, 0])
+        half_turn = torch.remainder(yaw + math.pi / 2, math.pi) - math.pi / 2  # the box repeats every 180 deg
+        sign = torch.where(half_turn >= 0, 1.0, -1.0)
+        poses = []
+        for deg in GRASP_SWING_DEG:
+            turn = sign * math.radians(deg)
+            dq = torch.stack([torch.cos(turn / 2), torch.zeros_like(turn), torch.zeros_like(turn), torch.sin(turn / 2)], dim=1)
+            poses.append(Pose.create_from_pq(site + quat_rotate(dq, rest.p - site), quat_mul(dq, rest.q)))
+        return poses
+
     def _tool_points(self, tcp: torch.Tensor, wrist: torch.Tensor):
         """Sample points along the tool (jaws to wrist, then 7 cm up the shaft towards the RCM,
         every 2 mm), with their radii: (B, N, 3), (N,)."""
@@ -150,14 +171,13 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         sizes = l0 + (2 * u["obstacle_sides"] - 1) * SIDE_JITTER  # (b, 3, 3)
         rail_pose = self.rail.pose  # all envs; index below
         rest = self._predicted_rest_pose(rail_pose.p[env_idx], rail_pose.q[env_idx])
-        rail_c, rail_axes, rail_half = self._rail_box(rest)
+        rail_c, _, rail_half = self._rail_box(rest)
         offsets = self.rail.site_offsets[self.grasp_site_idx[env_idx]]
         site = rest.p + quat_rotate(rest.q, offsets)
         goal = self.target.pose.p[env_idx]
-        placed_c = rail_c + (goal - site)  # the rail's box when its site is at the target
+        swung = [self._rail_box(pose) for pose in self._grasp_swing_poses(rest, site)]
         sweep_half = rail_half.clone()
         sweep_half[2] += 0.05
-        sweep_up = rail_axes[:, :, 2] * 0.05  # the box grown 10 cm along the rail's up axis, centred 5 cm higher
         tcp = self.agent.tcp_pos[env_idx]
         wrist = self.agent.robot.links_map["tool_wrist_link"].pose.p[env_idx]
         # The tool where it starts, and pointing down at the pickup and at the placing pose.
@@ -183,9 +203,14 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
             c = torch.cat([xy, half[:, None, 2:3].expand(-1, CANDIDATES, 1) + geo.TABLE_TOP_Z], dim=-1)  # (b, C, 3)
             lo, hi = c - half[:, None], c + half[:, None]
             rail_clear = TILTED_RAIL_CLEARANCE if "rail_orientation" in self.randomized else CLEARANCE
-            ok = ~_obb_aabb_overlap(rail_c, rail_axes, rail_half, lo, hi, rail_clear)
-            # the placed rail and the column above it, which it sweeps when lowered there
-            ok &= ~_obb_aabb_overlap(placed_c + sweep_up, rail_axes, sweep_half, lo, hi, rail_clear)
+            ok = torch.ones(lo.shape[:2], dtype=torch.bool, device=dev)
+            for box_c, box_axes, _ in swung:
+                # the rail as it lies and swings at the grasp; placed at the target (its site
+                # there) with the column above it, which it sweeps when lowered there: the box
+                # grown 10 cm along the rail's up axis, centred 5 cm higher
+                ok &= ~_obb_aabb_overlap(box_c, box_axes, rail_half, lo, hi, rail_clear)
+                placed_c = box_c + (goal - site) + box_axes[:, :, 2] * 0.05
+                ok &= ~_obb_aabb_overlap(placed_c, box_axes, sweep_half, lo, hi, rail_clear)
             ok &= (_points_to_aabb_dist(tool_pts, lo, hi) > tool_r[None, :, None] + CLEARANCE).all(dim=1)
             ok &= (_points_to_aabb_dist(goal[:, None], lo, hi)[:, 0] > CLEARANCE + geo.TARGET_RADIUS)
             in_table = (hi[..., :2].abs() < torch.as_tensor(geo.TABLE_HALF_SIZE[:2], device=dev) - 0.005).all(-1)
