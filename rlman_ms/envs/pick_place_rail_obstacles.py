@@ -175,7 +175,9 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         offsets = self.rail.site_offsets[self.grasp_site_idx[env_idx]]
         site = rest.p + quat_rotate(rest.q, offsets)
         goal = self.target.pose.p[env_idx]
-        swung = [self._rail_box(pose) for pose in self._grasp_swing_poses(rest, site)]
+        # a rail lying along the x axis (no rail_orientation) is not turned by the jaws
+        swing = self._grasp_swing_poses(rest, site) if "rail_orientation" in self.randomized else [rest]
+        swung = [self._rail_box(pose) for pose in swing]
         sweep_half = rail_half.clone()
         sweep_half[2] += 0.05
         tcp = self.agent.tcp_pos[env_idx]
