@@ -36,8 +36,6 @@ PLACE_APPROACH = 0.015
 normal (the approach the expert comes down)."""
 REACH_MARGIN = 0.02
 """Joint-limit margin of that check, rad: the grasp is not exact."""
-COMFORT_MARGIN = 0.15
-"""Joint margin, rad, that placement_rotation accepts before turning the rail least."""
 PLACEMENT_YAWS = 16
 """Turns of the rail about the surface normal tried for the placement (22.5 deg apart)."""
 TOOL_START_CANDIDATES = 16
@@ -45,6 +43,7 @@ TOOL_START_CANDIDATES = 16
 TOOL_START_CLEARANCE = 0.005
 """A tool start keeps its jaws and shaft this far outside the kidney's convex hull."""
 TOOL_RADIUS = 0.0042
+"""Radius of the tool's shaft (and a bound for the jaws) in that check, m."""
 
 
 def _load_sites():
@@ -61,7 +60,11 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
     triangle-mesh collision) with 5 target sites and their surface normals
     (assets/meshes/kidney_sites.json). Pose randomisation (`kidney_pose`): pitch [-20, 20),
     roll [-30, 30), yaw [-89, 0) degrees, position +- 1 cm in x and y; the kidney is lifted so
-    it does not enter the table.
+    it does not enter the table. Of 8 pose draws the first whose target site is in reach is
+    used: the tool can hold the rail in `placement_rotation` with its base on the site and 15 mm
+    out along the normal, every rotary joint 0.02 rad inside its limits. Some tilted poses put a
+    site (mostly the far-end one, tilted away from the RCM) where the outer pitch or the wrist
+    cannot lay the base flat on it: unsolvable, so not sampled.
 
     **Randomisations** (default `["target", "kidney_pose"]`): `target` (which of the 5 sites),
     `kidney_pose`, `grasp_site` (one of the 4 central sites), `tool_pos`. Presets E1..E6: their `grasp_site`, `tool_pos`
@@ -171,13 +174,11 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
 
     def placement_rotation(self, site_p: torch.Tensor, normal: torch.Tensor, grasp_idx: torch.Tensor):
         """The rail's orientation (N, 3, 3) for placing its base on a site, and the tool's joint
-        margin there (N,): up axis on the surface normal, turned about it to one of
-        PLACEMENT_YAWS. The margin is the smallest distance of a rotary joint to a limit (rad;
-        negative past one, -inf with the insertion out of range) of the tool holding the rail
-        at grasp_idx as grasped at its start (tool pointing down), with the base on the site
-        and PLACE_APPROACH out along the normal. Of the yaws with COMFORT_MARGIN (or the best
-        margin there is), the one nearest the rail's start orientation: the least turn keeps a
-        friction grasp."""
+        margin there (N,): up axis on the surface normal, turned about it to the one of
+        PLACEMENT_YAWS that keeps the tool farthest inside its joint limits, holding the rail at
+        grasp_idx as grasped at its start (tool pointing down), with the base on the site and
+        PLACE_APPROACH out along the normal. The margin is the smallest distance of a rotary
+        joint to a limit (rad; negative past one, -inf with the insertion out of range)."""
         n_pts, dev = len(site_p), site_p.device
         # in-plane reference direction: towards the RCM (any vector not along the normal)
         to_rcm = torch.as_tensor(geo.RCM_POS, dtype=site_p.dtype, device=dev) - site_p
@@ -201,12 +202,8 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
             m = torch.minimum(q - lower, upper - q)
             m_rot = m[:, rotary].min(dim=1).values.masked_fill(m[:, 2] < 0, -math.inf)
             margin = torch.minimum(margin, m_rot.reshape(n_pts, PLACEMENT_YAWS))
-        # the least turn from the rail's start orientation among the comfortable yaws
-        wanted = torch.minimum(margin.max(dim=1, keepdim=True).values, torch.tensor(COMFORT_MARGIN, dtype=margin.dtype, device=dev))
-        cos_turn = ((rot @ self._rail_start_rot.T).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
-        best = torch.where(margin >= wanted, cos_turn, torch.full_like(cos_turn, -2.0)).argmax(dim=1)
-        rows = torch.arange(n_pts, device=dev)
-        return rot[rows, best], margin[rows, best].float()
+        best_margin, best = margin.max(dim=1)
+        return rot[torch.arange(n_pts, device=dev), best], best_margin.float()
 
     @property
     def placement_rail_rotation(self) -> torch.Tensor:
