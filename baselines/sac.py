@@ -17,6 +17,8 @@ def main(argv=None):
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--gamma", type=float, default=0.95)
     p.add_argument("--learning-starts", type=int, default=1000)
+    p.add_argument("--train-freq", type=int, default=10, help="env steps between updates")
+    p.add_argument("--gradient-steps", type=int, default=4, help="updates each time (0.4 per env step, as ddpg_her.py)")
     args = p.parse_args(argv)
     args = common.finish_args(args, "sac_her" if args.her else "sac")
     run = common.Run(args, "goal" if args.her else "state", off_policy=True)
@@ -26,6 +28,7 @@ def main(argv=None):
                    replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future")) if args.her else {}
         return SAC("MultiInputPolicy" if args.her else "MlpPolicy", venv, learning_rate=args.lr, batch_size=args.batch_size,
                    buffer_size=args.total_steps, learning_starts=args.learning_starts, gamma=args.gamma, tau=0.05,
+                   train_freq=args.train_freq, gradient_steps=args.gradient_steps,
                    policy_kwargs=run.goal_policy_kwargs(net_arch=[256, 256, 256]) if args.her else dict(net_arch=[256, 256, 256]),
                    tensorboard_log=str(run.out / "tb"), seed=args.seed,
                    device="cpu", verbose=0, **her)
