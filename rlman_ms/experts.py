@@ -153,6 +153,7 @@ class KidneyExpert(Expert):
 
     standoff = 0.012  # pre-place point along the surface normal
     clearance = 0.015  # crossing height above the kidney's top, for the rail's base
+    max_joint_step = 0.06  # rad per step of any rotary joint while carrying (physical grasp)
 
     control_mode = "pd_ee_delta_pose"
 
@@ -188,7 +189,17 @@ class KidneyExpert(Expert):
         delta = goal - base - swing
         arm = straight_step(delta, u.step_size)
         carry = torch.cat([arm, _turn_action(rot_step), -torch.ones(arm.shape[0], 1, device=arm.device)], dim=1)
+        if u.grasp_mode == "physical":
+            carry = self._joint_speed_limited(env, carry)
         return torch.where(grasped[:, None], carry, pick)
+
+    def _joint_speed_limited(self, env, action):
+        """action's pose step shortened so that no rotary joint moves more than max_joint_step
+        (a friction grasp loses the rail where the shaft or the wrist swings fast)."""
+        q = env.unwrapped.agent.robot.get_qpos()[:, :6]
+        dq = (ee_to_joint_action(env, action, self.control_mode)[:, :6] - q)[:, [0, 1, 3, 4, 5]].abs().max(dim=1).values
+        scale = (self.max_joint_step / dq.clamp_min(1e-9)).clamp(max=1.0)[:, None]
+        return torch.cat([action[:, :6] * scale, action[:, 6:]], dim=1)
 
     @staticmethod
     def _on_final(u, base, target_p, target_n):
