@@ -149,7 +149,8 @@ class KidneyExpert(Expert):
     """RetrieveRailKidney in pd_ee_delta_pose: grasp the rail as PickPlaceExpert does, lift it
     over the kidney, turn it into the env's placement orientation (base up-axis on the site's
     normal, turned about it to where the tool stays inside its joint limits), bring the base
-    above the site along the normal, then down onto it."""
+    above the site along the normal, then down onto it. In physical grasp the carry steps are
+    shortened where they would swing a joint fast (near the RCM), so the friction grasp holds."""
 
     standoff = 0.012  # pre-place point along the surface normal
     clearance = 0.015  # crossing height above the kidney's top, for the rail's base
