@@ -62,11 +62,12 @@ def build_parser(algo: str, description: str, *, total_steps: int, num_envs: int
     p.add_argument("--final-eval-episodes", type=int, default=100)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--tag", default=None, help="a label appended to the algorithm name (algo+tag), e.g. for a hyperparameter variant")
     return p
 
 
 def finish_args(args, algo: str):
-    args.algo = algo
+    args.algo = algo + (f"+{args.tag}" if args.tag else "")
     if args.out is None:
         args.out = f"runs/{args.env_id}/{algo}/seed{args.seed}"
     if args.eval_volume is None:
@@ -439,16 +440,17 @@ def load_run(run_dir) -> tuple:
     if not (run_dir / "args.json").is_file():
         raise SystemExit(f"{run_dir} is not a run folder (no args.json)")
     args = argparse.Namespace(**json.loads((run_dir / "args.json").read_text()))
-    if args.algo not in ALGOS:
+    base = args.algo.split("+")[0]
+    if base not in ALGOS:
         raise SystemExit(f"{run_dir}: unknown algorithm {args.algo!r}")
-    _, kind, cls, normalized = ALGOS[args.algo]
+    _, kind, cls, normalized = ALGOS[base]
     for model_path, norm_path in ((run_dir / "final_model.zip", run_dir / "final_vecnormalize.pkl"),
                                   (run_dir / "checkpoint" / "model.zip", run_dir / "checkpoint" / "vecnormalize.pkl")):
         if model_path.is_file():
             break
     else:
         raise SystemExit(f"{run_dir} holds no model (final_model.zip or checkpoint/model.zip)")
-    probe = Run(args, kind, off_policy=False, wrap_env=_wrapper_for(args.algo))
+    probe = Run(args, kind, off_policy=False, wrap_env=_wrapper_for(base))
     venv = DummyVecEnv([probe.make_one])  # HER models load only with an env
     norm = None
     if normalized and norm_path.is_file():

@@ -59,8 +59,9 @@ def main(argv=None):
         args.eval_volume = a.volume
     if isinstance(args.randomization, str) and "," in args.randomization:
         args.randomization = [v.strip() for v in args.randomization.split(",")]
-    _, kind, _, _ = common.ALGOS[args.algo]
-    run = common.Run(args, kind, off_policy=False, wrap_env=common._wrapper_for(args.algo))
+    base = args.algo.split("+")[0]
+    _, kind, _, _ = common.ALGOS[base]
+    run = common.Run(args, kind, off_policy=False, wrap_env=common._wrapper_for(base))
     probe = run.make_one(args.eval_volume)
     if probe.observation_space != model.observation_space or probe.action_space != model.action_space:
         raise SystemExit(f"{args.env_id} (these settings) has other observation/action spaces than the model was trained on")

@@ -30,8 +30,8 @@ sys.path.insert(0, str(HERE))
 from common import ALGOS  # noqa: E402
 
 
-def run_dir(root: Path, env_id: str, algo: str, preset: str, volume: str, seed: int) -> Path:
-    return root / env_id / algo / f"{preset}-{volume}" / f"seed{seed}"
+def run_dir(root: Path, env_id: str, algo: str, preset: str, volume: str, seed: int, tag=None) -> Path:
+    return root / env_id / (algo + (f"+{tag}" if tag else "")) / f"{preset}-{volume}" / f"seed{seed}"
 
 
 def command(env_id, algo, preset, volume, seed, out: Path, opts) -> list[str]:
@@ -48,6 +48,8 @@ def command(env_id, algo, preset, volume, seed, out: Path, opts) -> list[str]:
         cmd += ["--demos", str(REPO / "demos" / env_id / "scripted" / "trajectory.h5")]
     if algo.startswith("td3_"):
         cmd += ["--td3"]
+    if getattr(opts, "tag", None):
+        cmd += ["--tag", opts.tag]
     if algo == "sac_her":
         cmd += ["--her", "--reward-mode", "sparse"]
     return cmd + list(opts.extra)
@@ -73,6 +75,7 @@ def main(argv=None):
     p.add_argument("--eval-volume", default=None)
     p.add_argument("--total-steps", type=int, default=None)
     p.add_argument("--root", default="results/runs")
+    p.add_argument("--tag", default=None, help="label of a variant (passed to each run; its folder is <algo>+<tag>)")
     p.add_argument("--jobs", type=int, default=1, help="local worker processes")
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="run on Ray: an address, 'auto' or 'local'")
     p.add_argument("--dry-run", action="store_true", help="list the runs and their state only")
@@ -84,7 +87,7 @@ def main(argv=None):
 
     todo, skipped = [], []
     for env_id, algo, preset, volume, seed in itertools.product(opts.env_ids, opts.algos, opts.presets, opts.volumes, opts.seeds):
-        out = run_dir(root, env_id, algo, preset, volume, seed)
+        out = run_dir(root, env_id, algo, preset, volume, seed, opts.tag)
         if (out / "summary.json").is_file():
             skipped.append(str(out))
             continue
