@@ -450,7 +450,7 @@ def load_run(run_dir) -> tuple:
             break
     else:
         raise SystemExit(f"{run_dir} holds no model (final_model.zip or checkpoint/model.zip)")
-    probe = Run(args, kind, off_policy=False, wrap_env=_wrapper_for(base))
+    probe = Run(args, kind, off_policy=False, wrap_env=_wrapper_for(base, args))
     venv = DummyVecEnv([probe.make_one])  # HER models load only with an env
     norm = None
     if normalized and norm_path.is_file():
@@ -460,8 +460,9 @@ def load_run(run_dir) -> tuple:
     return args, model, norm
 
 
-def _wrapper_for(algo: str):
+def _wrapper_for(algo: str, args=None):
     if algo == "dqn_image":
         from rlman_ms.learning import DiscreteStepActions
-        return DiscreteStepActions
+        fraction = getattr(args, "step_fraction", 0.5)
+        return lambda env: DiscreteStepActions(env, fraction)
     return None

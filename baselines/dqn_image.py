@@ -1,5 +1,6 @@
 """The paper's image-based reach: DQN on the 64 x 64 grey endoscope frame of
-RlmanReachTarget-v1, with discrete tool steps along +-x, +-y, +-z and stay.
+RlmanReachTarget-v1, with discrete tool steps along +-x, +-y, +-z and stay (half steps, 2.5 mm, by default: see
+rlman_ms.learning.DiscreteStepActions).
 
     python baselines/dqn_image.py --env-id RlmanReachTarget-v1 --seed 0 --total-steps 50000
 """
@@ -20,10 +21,11 @@ def main(argv=None):
     p.add_argument("--gamma", type=float, default=0.95)
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--exploration-fraction", type=float, default=0.3)
+    p.add_argument("--step-fraction", type=float, default=0.5, help="discrete step length / sigma (1 = 5 mm)")
     args = common.finish_args(p.parse_args(argv), "dqn_image")
     if args.num_envs != 1:
         raise SystemExit("dqn_image.py trains one env in-process (--num-envs 1)")
-    run = common.Run(args, "image", off_policy=True, wrap_env=DiscreteStepActions)
+    run = common.Run(args, "image", off_policy=True, wrap_env=lambda env: DiscreteStepActions(env, args.step_fraction))
 
     def build(venv):
         return DQN("CnnPolicy", venv, learning_rate=args.lr, buffer_size=args.buffer_size, batch_size=args.batch_size,

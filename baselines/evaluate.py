@@ -61,7 +61,7 @@ def main(argv=None):
         args.randomization = [v.strip() for v in args.randomization.split(",")]
     base = args.algo.split("+")[0]
     _, kind, _, _ = common.ALGOS[base]
-    run = common.Run(args, kind, off_policy=False, wrap_env=common._wrapper_for(base))
+    run = common.Run(args, kind, off_policy=False, wrap_env=common._wrapper_for(base, args))
     probe = run.make_one(args.eval_volume)
     if probe.observation_space != model.observation_space or probe.action_space != model.action_space:
         raise SystemExit(f"{args.env_id} (these settings) has other observation/action spaces than the model was trained on")

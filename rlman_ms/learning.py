@@ -209,23 +209,29 @@ def make_vec_env(env_id: str, num_envs: int, kind: str = "state", *, seed: int =
 
 
 class DiscreteStepActions(gym.ActionWrapper):
-    """The paper's DQN action set for reach in pd_ee_delta_pos: a full step along +x, -x, +y,
-    -y, +z, -z, or stay; the jaws stay open."""
+    """The paper's DQN action set for reach in pd_ee_delta_pos: a step along +x, -x, +y, -y,
+    +z, -z, or stay; the jaws stay open. The step is step_fraction of sigma: with full steps
+    (5 mm) the reachable points form a 5 mm lattice whose cells' centres lie 4.3 mm from every
+    corner, beyond the 3 mm success radius; half steps (2.5 mm, at most 2.2 mm off) reach every
+    target."""
 
-    STEPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, 0, 0]], dtype=np.float32)
+    DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, 0, 0]], dtype=np.float32)
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, step_fraction: float = 0.5):
         super().__init__(env)
         mode = env.unwrapped.control_mode
         if mode != "pd_ee_delta_pos":
             raise ValueError(f"DiscreteStepActions needs control_mode='pd_ee_delta_pos', the env uses {mode!r}")
-        self.action_space = gym.spaces.Discrete(len(self.STEPS))
+        if not 0 < step_fraction <= 1:
+            raise ValueError(f"step_fraction must lie in (0, 1], got {step_fraction}")
+        self.steps = self.DIRECTIONS * np.float32(step_fraction)
+        self.action_space = gym.spaces.Discrete(len(self.steps))
 
     def action(self, action):
         index = int(np.asarray(action).reshape(-1)[0])
-        if not 0 <= index < len(self.STEPS):
-            raise ValueError(f"discrete action {index} out of range 0..{len(self.STEPS) - 1}")
-        return np.concatenate([self.STEPS[index], [1.0]]).astype(np.float32)
+        if not 0 <= index < len(self.steps):
+            raise ValueError(f"discrete action {index} out of range 0..{len(self.steps) - 1}")
+        return np.concatenate([self.steps[index], [1.0]]).astype(np.float32)
 
 
 def goal_feature_extractor():

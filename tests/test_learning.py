@@ -79,8 +79,8 @@ def test_state_and_image_kinds_and_errors():
     obs, _ = img.reset(seed=0)
     assert obs.shape == (64, 64, 1) and obs.dtype == np.uint8 and img.observation_space.contains(obs)
     tcp0 = img.unwrapped.agent.tcp_pos.clone()
-    img.step(0)  # +x
-    assert (img.unwrapped.agent.tcp_pos - tcp0)[0, 0] > 0.003
+    img.step(0)  # +x, half a step
+    assert 0.002 < (img.unwrapped.agent.tcp_pos - tcp0)[0, 0] < 0.003
     with pytest.raises(ValueError, match="out of range"):
         img.step(7)
     img.close()
