@@ -178,16 +178,10 @@ class Run:
         return out
 
     def make_venv(self, seed: int):
-        from stable_baselines3.common.monitor import Monitor
-        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+        from rlman_ms.learning import make_vec_env
 
-        def factory():
-            return Monitor(self.make_one(), info_keywords=("is_success",))
-
-        fns = [factory] * self.args.num_envs
-        venv = DummyVecEnv(fns) if self.args.num_envs == 1 else SubprocVecEnv(fns, start_method="forkserver")
-        venv.seed(seed)
-        return venv
+        return make_vec_env(self.args.env_id, self.args.num_envs, self.kind, seed=seed, wrap=self.wrap_env,
+                            ignore_terminations=True, **env_kwargs(self.args), **self.make_kwargs)
 
     # ---- files
     def prepare(self) -> Optional[str]:
@@ -418,7 +412,7 @@ ALGOS = {
     "td3_her": ("ddpg_her.py", "goal", "DDPGDemo", True),
     "td3_her_demos": ("ddpg_her.py", "goal", "DDPGDemo", True),
     "dqn_image": ("dqn_image.py", "image", "DQN", False),
-    "ppo_image": ("ppo_image.py", "image", "PPO", False),
+    "ppo_image": ("ppo_image.py", "image", "PPO", False),  # ppo.py --obs-mode image
 }
 
 

@@ -190,19 +190,19 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
 
 
 def make_vec_env(env_id: str, num_envs: int, kind: str = "state", *, seed: int = 0, start_method: str = "forkserver",
-                 monitor: bool = True, **kwargs):
+                 monitor: bool = True, wrap=None, **kwargs):
     """num_envs processes (SB3 SubprocVecEnv, forkserver: fork hangs once SAPIEN is loaded), or
-    one in-process env (DummyVecEnv) for num_envs=1. Env i is seeded with seed + i."""
+    one in-process env (DummyVecEnv) for num_envs=1, each make_env(env_id, kind, **kwargs) with
+    wrap(env) applied if given. Env i is seeded with seed + i."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    def factory(i):
-        def build():
-            env = make_env(env_id, kind, **kwargs)
-            return Monitor(env, info_keywords=("is_success",)) if monitor else env
-        return build
+    def build():
+        env = make_env(env_id, kind, **kwargs)
+        env = wrap(env) if wrap is not None else env
+        return Monitor(env, info_keywords=("is_success",)) if monitor else env
 
-    fns = [factory(i) for i in range(num_envs)]
+    fns = [build] * num_envs
     venv = DummyVecEnv(fns) if num_envs == 1 else SubprocVecEnv(fns, start_method=start_method)
     venv.seed(seed)
     return venv
