@@ -62,6 +62,8 @@ def build_parser(algo: str, description: str, *, total_steps: int, num_envs: int
     p.add_argument("--final-eval-episodes", type=int, default=100)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--goal-fine-scale", type=float, default=0.01,
+                   help="goal policies: metres of the fine goal-offset feature tanh((desired - achieved) / s); 0 leaves it out")
     p.add_argument("--tag", default=None, help="a label appended to the algorithm name (algo+tag), e.g. for a hyperparameter variant")
     return p
 
@@ -153,10 +155,11 @@ class Run:
     build_model(venv) and a kind ("state", "goal", "image")."""
 
     def __init__(self, args, kind: str, *, off_policy: bool, make_kwargs: Optional[dict] = None,
-                 wrap_env: Optional[Callable] = None):
+                 wrap_env: Optional[Callable] = None, wrap_train_env: Optional[Callable] = None):
         self.args, self.kind, self.off_policy = args, kind, off_policy
         self.make_kwargs = make_kwargs or {}
-        self.wrap_env = wrap_env
+        self.wrap_env = wrap_env  # every env of the run
+        self.wrap_train_env = wrap_train_env  # the training envs only (e.g. demo-state resets)
         self.out = Path(args.out)
         self.ckpt = self.out / "checkpoint"
         self.progress = Progress()
@@ -173,14 +176,18 @@ class Run:
         from rlman_ms.learning import goal_policy_kwargs
 
         probe = self.make_one()
-        out = goal_policy_kwargs(probe, **kwargs)
+        out = goal_policy_kwargs(probe, fine_scale=getattr(self.args, "goal_fine_scale", 0.01) or None, **kwargs)
         probe.close()
         return out
 
     def make_venv(self, seed: int):
         from rlman_ms.learning import make_vec_env
 
-        return make_vec_env(self.args.env_id, self.args.num_envs, self.kind, seed=seed, wrap=self.wrap_env,
+        def wrap(env):
+            env = self.wrap_env(env) if self.wrap_env else env
+            return self.wrap_train_env(env) if self.wrap_train_env else env
+
+        return make_vec_env(self.args.env_id, self.args.num_envs, self.kind, seed=seed, wrap=wrap,
                             ignore_terminations=True, **env_kwargs(self.args), **self.make_kwargs)
 
     # ---- files

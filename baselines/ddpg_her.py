@@ -7,6 +7,9 @@ above the policy's action).
     python baselines/ddpg_her.py --env-id RlmanReachRail-v1 --seed 0 --total-steps 50000
     python baselines/ddpg_her.py --env-id RlmanPickRail-v1 \\
         --demos demos/RlmanPickRail-v1/scripted/trajectory.h5 --total-steps 100000
+    # long tasks: a quarter of the training episodes start from demo states
+    python baselines/ddpg_her.py --env-id RlmanPickPlaceRail-v1 --randomization E1 \\
+        --demos demos/RlmanPickPlaceRail-v1/scripted/trajectory.h5 --demo-reset-prob 0.25 --total-steps 100000
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
 training control mode with ManiSkill's replay tool first (in <out>/demos/).
@@ -144,6 +147,8 @@ def main(argv=None):
     p.add_argument("--random-eps", type=float, default=0.3, help="share of uniformly random exploration actions")
     p.add_argument("--noise", type=float, default=0.2, help="std of the Gaussian exploration noise")
     p.add_argument("--learning-starts", type=int, default=1000)
+    p.add_argument("--demo-reset-prob", type=float, default=0.0,
+                   help="with --demos: share of training episodes that start from a random demo state (Nair et al. 2018)")
     p.add_argument("--n-sampled-goal", type=int, default=4)
     p.add_argument("--train-freq", type=int, default=10, help="env steps between updates")
     p.add_argument("--gradient-steps", type=int, default=4, help="updates each time (0.4 per env step, as in HER)")
@@ -151,7 +156,12 @@ def main(argv=None):
     args = common.finish_args(args, ("td3" if args.td3 else "ddpg") + ("_her_demos" if args.demos else "_her"))
     if args.num_envs != 1:
         raise SystemExit("ddpg_her.py trains one env in-process (--num-envs 1)")
-    run = common.Run(args, "goal", off_policy=True)
+    if args.demo_reset_prob and not args.demos:
+        raise SystemExit("--demo-reset-prob needs --demos")
+    from rlman_ms.learning import DemoStateResets
+
+    reset_wrap = (lambda env: DemoStateResets(env, args.demos, args.demo_reset_prob)) if args.demo_reset_prob else None
+    run = common.Run(args, "goal", off_policy=True, wrap_train_env=reset_wrap)
 
     def build(venv):
         n_act = venv.action_space.shape[0]

@@ -160,6 +160,63 @@ class GoalEnvWrapper(_SingleEnv):
         return np.linalg.norm(d[..., :3] - a[..., :3], axis=-1)
 
 
+class DemoStateResets(gym.Wrapper):
+    """Training-time resets into demonstration states (Nair et al. 2018): each reset, with
+    probability `prob`, the episode starts from the state of a random step of a random demo
+    (the whole env state: robot, rail, goal and grasp), so long tasks are explored from their
+    later stages too. The demo's control mode does not matter (states only). Wraps a
+    GoalEnvWrapper or a state FlatEnv; never use it for evaluation."""
+
+    def __init__(self, env: gym.Env, path, prob: float, seed: Optional[int] = None):
+        super().__init__(env)
+        from rlman_ms.demos import load_trajectories
+
+        if not 0.0 <= prob <= 1.0:
+            raise ValueError(f"demo reset probability must lie in [0, 1], got {prob}")
+        if not isinstance(env, (GoalEnvWrapper, FlatEnv)) or env.unwrapped.obs_mode not in ("state", "state_dict"):
+            raise TypeError("DemoStateResets wraps a state or goal env from rlman_ms.learning.make_env")
+        u = env.unwrapped
+        traj = load_trajectories(path, env_id=u.spec.id if u.spec else None)
+        try:
+            self.states = []  # one nested dict of (T + 1, ...) arrays per demo
+            for i in range(len(traj)):
+                ep = traj.episode(i)
+                if "env_states" not in ep:
+                    raise ValueError(f"{path}: episode {i} has no env_states; demo resets need them")
+                self.states.append(ep["env_states"])
+        finally:
+            traj.close()
+        self.lengths = np.array([_state_len(st) for st in self.states])
+        self.prob = float(prob)
+        self.rng = np.random.default_rng(seed)
+        self.demo_resets = 0
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self.rng = np.random.default_rng([int(seed), 7919])
+        if self.prob > 0 and self.rng.random() < self.prob:
+            from rlman_ms.demos import _index_state
+
+            i = int(self.rng.integers(len(self.states)))
+            t = int(self.rng.integers(self.lengths[i] - 1))  # not the last state: something is left to do
+            u = self.env.unwrapped
+            u.set_state_dict(_index_state(self.states[i], t))
+            if isinstance(self.env, GoalEnvWrapper):
+                obs = self.env.observation_from_env()
+            else:
+                obs = _scalar(u.get_obs(u.get_info()))
+            info = _unbatch_info(u.get_info())
+            self.demo_resets += 1
+        return obs, info
+
+
+def _state_len(states) -> int:
+    while isinstance(states, dict):
+        states = next(iter(states.values()))
+    return int(states.shape[0])
+
+
 def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
              render_mode: Optional[str] = None, image_size: int = 64, **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
@@ -236,27 +293,35 @@ class DiscreteStepActions(gym.ActionWrapper):
 
 def goal_feature_extractor():
     """SB3 features extractor class for goal observations (MultiInputPolicy): the goal points
-    enter the networks in workspace units, (p - p_home) / omega, with a fixed scale. A running
-    normaliser (VecNormalize) must not see the goals: desired goals of a task can be nearly
-    constant in some coordinate (the rail's sites all lie at one height), and HER's relabelled
-    goals would then be blown up by a tiny running std."""
+    enter the networks in workspace units, (p - p_home) / omega, with a fixed scale, followed by
+    the offset desired - achieved on a fine scale, tanh(offset / fine_scale). The fine term is what
+    lets a policy resolve millimetres: success is a 3 mm ball in a 5 cm workspace, where the
+    coarse coordinates differ by 0.06. Both terms are functions of the goals alone, so HER's
+    relabelled goals get consistent features. A running normaliser (VecNormalize) must not see the
+    goals: desired goals of a task can be nearly constant in some coordinate (the rail's sites all
+    lie at one height), and HER's relabelled goals would then be blown up by a tiny running std."""
     import torch.nn as nn
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
     class GoalFeatures(BaseFeaturesExtractor):
-        def __init__(self, observation_space: gym.spaces.Dict, center=(0.0, 0.0, 0.0), scale: float = 1.0):
+        def __init__(self, observation_space: gym.spaces.Dict, center=(0.0, 0.0, 0.0), scale: float = 1.0,
+                     fine_scale: float | None = None):
             dim = sum(int(np.prod(observation_space[k].shape)) for k in ("observation", "achieved_goal", "desired_goal"))
-            super().__init__(observation_space, features_dim=dim)
+            super().__init__(observation_space, features_dim=dim + (3 if fine_scale else 0))
             self.register_buffer("center", torch.as_tensor(center, dtype=torch.float32))
             self.scale = float(scale)
+            self.fine_scale = float(fine_scale) if fine_scale else None
             self.flatten = nn.Flatten()
 
         def _goal(self, g):
             return torch.cat([(g[:, :3] - self.center) / self.scale, g[:, 3:]], dim=1)
 
         def forward(self, obs):
-            return torch.cat([self.flatten(obs["observation"]), self._goal(obs["achieved_goal"]),
-                              self._goal(obs["desired_goal"])], dim=1)
+            achieved, desired = obs["achieved_goal"], obs["desired_goal"]
+            parts = [self.flatten(obs["observation"]), self._goal(achieved), self._goal(desired)]
+            if self.fine_scale:
+                parts.append(torch.tanh((desired[:, :3] - achieved[:, :3]) / self.fine_scale))
+            return torch.cat(parts, dim=1)
 
     return GoalFeatures
 
@@ -264,10 +329,11 @@ def goal_feature_extractor():
 GoalFeatures = goal_feature_extractor()
 
 
-def goal_policy_kwargs(env: gym.Env, **kwargs) -> dict:
-    """policy_kwargs that put GoalFeatures (centred on env's p_home, scaled by its omega) in front
-    of SB3's networks."""
+def goal_policy_kwargs(env: gym.Env, fine_scale: float | None = 0.01, **kwargs) -> dict:
+    """policy_kwargs that put GoalFeatures (centred on env's p_home, scaled by its omega; the
+    goal offset on fine_scale metres, None to leave it out) in front of SB3's networks."""
     u = env.unwrapped
     center = [float(v) for v in u._home_pos.cpu().numpy().reshape(-1)[:3]]
     return dict(features_extractor_class=GoalFeatures,
-                features_extractor_kwargs=dict(center=center, scale=float(u.workspace_half_size)), **kwargs)
+                features_extractor_kwargs=dict(center=center, scale=float(u.workspace_half_size), fine_scale=fine_scale),
+                **kwargs)

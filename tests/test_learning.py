@@ -96,3 +96,29 @@ def test_subprocess_vec_env():
     r = venv.env_method("compute_reward", obs["achieved_goal"], obs["desired_goal"], infos, indices=[0])[0]
     assert np.array_equal(r, rewards)
     venv.close()
+
+
+def test_demo_state_resets_start_episodes_in_demo_states():
+    from rlman_ms.demos import load_trajectories
+    from rlman_ms.learning import DemoStateResets
+
+    path = "demos/RlmanPickRail-v1/scripted/trajectory.h5"
+    env = make_env("RlmanPickRail-v1", "goal", reward_mode="sparse", ignore_terminations=True)
+    resets = DemoStateResets(env, path, prob=1.0)
+    obs, _ = resets.reset(seed=5)
+    rail = env.unwrapped.rail.pose.p[0].numpy()
+    traj = load_trajectories(path)
+    demo_rails = np.concatenate([traj.episode(i)["env_states"]["actors"]["rail"][:, :3] for i in range(len(traj))])
+    traj.close()
+    # the episode starts at a recorded demo state, not at a freshly sampled one
+    assert np.min(np.linalg.norm(demo_rails - rail, axis=1)) < 1e-6
+    assert obs["achieved_goal"].shape == env.observation_space["achieved_goal"].shape
+    # prob 0: the plain env's episode for the seed
+    plain = make_env("RlmanPickRail-v1", "goal", reward_mode="sparse")
+    resets.prob = 0.0
+    a, _ = resets.reset(seed=11)
+    b, _ = plain.reset(seed=11)
+    np.testing.assert_allclose(a["observation"], b["observation"], atol=1e-6)
+    with pytest.raises(ValueError, match="probability"):
+        DemoStateResets(env, path, prob=1.5)
+    env.close(); plain.close()
