@@ -10,7 +10,11 @@ Each run lands in <root>/<env>/<algo>/<preset>-<volume>/seed<k>. A finished run 
 is skipped; an unfinished one resumes from its checkpoint. Locally the runs go through a process
 pool of --jobs workers; with --ray ADDRESS ("local" starts a local Ray instance, "auto" joins a
 running one) each run is a Ray task with one CPU. ddpg_her_demos / td3_her_demos take the task's shipped
-demonstrations (demos/<env>/scripted/trajectory.h5). Anything after `--` goes to every run.
+demonstrations (demos/<env>/scripted/trajectory.h5) when they train with the task's default
+randomisation on the full volume; any other preset or volume gets demos of its own, generated once
+by the scripted expert with that preset on that training volume (<root>/_demos/<env>/<preset>-<volume>/),
+so no demo (or demo-state reset) ever shows a run the held-out test volume. Anything after `--` goes
+to every run.
 """
 from __future__ import annotations
 
@@ -34,6 +38,27 @@ def run_dir(root: Path, env_id: str, algo: str, preset: str, volume: str, seed: 
     return root / env_id / (algo + (f"+{tag}" if tag else "")) / f"{preset}-{volume}" / f"seed{seed}"
 
 
+def demo_file(root: Path, env_id: str, preset: str, volume: str) -> Path:
+    """The demonstrations a run with this preset and training volume learns from."""
+    if preset == "default" and volume == "full":
+        return REPO / "demos" / env_id / "scripted" / "trajectory.h5"
+    return root / "_demos" / env_id / f"{preset}-{volume}" / "trajectory.h5"
+
+
+def ensure_demos(path: Path, env_id: str, preset: str, volume: str, episodes: int = 50):
+    """Generate a matched demo set with the scripted expert if it is not there yet."""
+    if path.is_file() and path.with_suffix(".json").is_file():
+        return
+    cmd = [sys.executable, "-m", "rlman_ms.demos.generate", "--env-id", env_id, "--num-episodes", str(episodes),
+           "--volume", volume, "--out", str(path.parent)]
+    if preset != "default":
+        cmd += ["--randomization", preset]
+    print(f"generating {episodes} demos for {env_id} {preset}-{volume} -> {path.parent}")
+    done = subprocess.run(cmd, cwd=str(REPO), capture_output=True, text=True)
+    if not path.is_file():
+        raise SystemExit(f"demo generation for {env_id} {preset}-{volume} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+
+
 def command(env_id, algo, preset, volume, seed, out: Path, opts) -> list[str]:
     script = ALGOS[algo][0]
     cmd = [sys.executable, str(HERE / script), "--env-id", env_id, "--seed", str(seed), "--volume", volume,
@@ -45,7 +70,7 @@ def command(env_id, algo, preset, volume, seed, out: Path, opts) -> list[str]:
     if opts.total_steps:
         cmd += ["--total-steps", str(opts.total_steps)]
     if algo.endswith("_her_demos"):
-        cmd += ["--demos", str(REPO / "demos" / env_id / "scripted" / "trajectory.h5")]
+        cmd += ["--demos", str(demo_file(Path(opts.root), env_id, preset, volume))]
     if algo.startswith("td3_"):
         cmd += ["--td3"]
     if getattr(opts, "tag", None):
@@ -76,6 +101,7 @@ def main(argv=None):
     p.add_argument("--total-steps", type=int, default=None)
     p.add_argument("--root", default="results/runs")
     p.add_argument("--tag", default=None, help="label of a variant (passed to each run; its folder is <algo>+<tag>)")
+    p.add_argument("--demo-episodes", type=int, default=50, help="size of a generated matched demo set (see above)")
     p.add_argument("--jobs", type=int, default=1, help="local worker processes")
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="run on Ray: an address, 'auto' or 'local'")
     p.add_argument("--dry-run", action="store_true", help="list the runs and their state only")
@@ -94,6 +120,12 @@ def main(argv=None):
         todo.append((command(env_id, algo, preset, volume, seed, out, opts), str(out)))
     print(f"{len(todo)} runs to do ({sum((Path(o) / 'checkpoint').is_dir() for _, o in todo)} resume), "
           f"{len(skipped)} finished already")
+    if not opts.dry_run:
+        needed = {(e, pr, v) for e, a, pr, v, _ in itertools.product(opts.env_ids, opts.algos, opts.presets, opts.volumes, [0])
+                  if a.endswith("_her_demos")}
+        for env_id, preset, volume in sorted(needed):
+            if any(f"/{env_id}/" in out and f"/{preset}-{volume}/" in out for _, out in todo):
+                ensure_demos(demo_file(root, env_id, preset, volume), env_id, preset, volume, opts.demo_episodes)
     if opts.dry_run:
         for cmd, out in todo:
             print(out, "resume" if (Path(out) / "checkpoint").is_dir() else "new")

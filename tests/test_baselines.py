@@ -168,3 +168,22 @@ def test_bad_flags_are_refused(tmp_path):
     proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--demos", tmp_path / "missing.h5", "--total-steps", 200,
                       "--out", tmp_path / "bad", *TINY, check=False)
     assert proc.returncode != 0 and "demonstration file not found" in proc.stderr
+
+
+def test_sweep_generates_demos_matched_to_the_preset_and_training_volume(tmp_path):
+    root = tmp_path / "runs"
+    cmd = [sys.executable, str(BASELINES / "sweep.py"), "--env-ids", "RlmanReachRail-v1", "--algos", "ddpg_her_demos",
+           "--presets", "E2", "--volumes", "train", "--eval-volume", "test", "--seeds", "0", "--total-steps", "200",
+           "--demo-episodes", "2", "--root", str(root), "--", "--learning-starts", "100", "--demo-reset-prob", "0.5", *TINY]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    demos = root / "_demos" / "RlmanReachRail-v1" / "E2-train" / "trajectory.h5"
+    meta = json.loads(demos.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_kwargs"]["volume"] == "train" and meta["env_info"]["env_kwargs"]["randomization"] == "E2"
+    assert len(meta["episodes"]) == 2
+    run = root / "RlmanReachRail-v1" / "ddpg_her_demos" / "E2-train" / "seed0"
+    args = json.loads((run / "args.json").read_text())
+    assert Path(args["demos"]) == demos and args["demo_reset_prob"] == 0.5
+    check_outputs(run, 200)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["eval_volume"] == "test"
