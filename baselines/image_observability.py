@@ -1,0 +1,83 @@
+"""What the image reach policy can see: how much the paper's 64 x 64 grey endoscope frame of
+RlmanReachTarget-v1 changes when the target moves by a few millimetres along the endoscope's
+view ray (depth) and sideways, over many target positions.
+
+    python baselines/image_observability.py --out results
+
+Writes <out>/image_observability.csv (one row per target position and shift) and prints the
+summary. A shift that leaves the frame unchanged cannot be told apart by any image policy, so
+the share of unchanged frames at 3 mm bounds what image-only reach can reach at a 3 mm threshold.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+SHIFTS_MM = (3, 5, 10, 20)
+
+
+def main(argv=None):
+    from mani_skill.utils.structs.pose import Pose
+    from tqdm import tqdm
+
+    from rlman_ms import geometry as geo
+    from rlman_ms.learning import make_env
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--targets", type=int, default=20, help="target positions (episode seeds 0..N-1)")
+    p.add_argument("--size", type=int, default=64, help="frame size (the paper's 64)")
+    p.add_argument("--out", default="results")
+    args = p.parse_args(argv)
+
+    env = make_env("RlmanReachTarget-v1", "image", image_size=args.size, control_mode="pd_ee_delta_pos")
+    u = env.unwrapped
+    eye = np.asarray(geo.ENDOSCOPE_EYE, dtype=np.float64)
+
+    def frame(pos):
+        u.target.set_pose(Pose.create_from_pq(torch.as_tensor(np.asarray(pos, dtype=np.float32)[None])))
+        return env.env.observation(u.get_obs(u.get_info()))[0].cpu().numpy()[..., 0].astype(np.int32)
+
+    rows = []
+    for seed in tqdm(range(args.targets), desc="targets", unit="target"):
+        env.reset(seed=seed)
+        target = u.target.pose.p[0].cpu().numpy().astype(np.float64)
+        ray = (target - eye) / np.linalg.norm(target - eye)
+        side = np.cross(ray, [0.0, 0.0, 1.0])
+        side /= np.linalg.norm(side)
+        base = frame(target)
+        for mm in SHIFTS_MM:
+            for direction, vec in (("view_ray", ray), ("sideways", side)):
+                diff = np.abs(frame(target + mm / 1000.0 * vec) - base)
+                rows.append(dict(seed=seed, shift_mm=mm, direction=direction, max_grey_change=int(diff.max()),
+                                 pixels_changed=int((diff > 0).sum()), distance_to_camera_m=round(float(np.linalg.norm(target - eye)), 4)))
+    env.close()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "image_observability.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    dist = np.mean([r["distance_to_camera_m"] for r in rows])
+    print(f"{args.size} x {args.size} frame, target about {dist:.2f} m from the endoscope: "
+          f"{dist * geo.ENDOSCOPE_FOVY / args.size * 1000:.1f} mm per pixel (vertical), "
+          f"{dist * geo.ENDOSCOPE_FOVY * geo.ENDOSCOPE_WIDTH / geo.ENDOSCOPE_HEIGHT / args.size * 1000:.1f} mm (horizontal)")
+    print("| shift | direction | frames unchanged | mean pixels changed | mean max grey change |")
+    print("|---|---|---|---|---|")
+    for mm in SHIFTS_MM:
+        for direction in ("view_ray", "sideways"):
+            sel = [r for r in rows if r["shift_mm"] == mm and r["direction"] == direction]
+            unchanged = sum(r["max_grey_change"] == 0 for r in sel)
+            print(f"| {mm} mm | {direction} | {unchanged}/{len(sel)} | {np.mean([r['pixels_changed'] for r in sel]):.1f} | "
+                  f"{np.mean([r['max_grey_change'] for r in sel]):.1f} |")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
