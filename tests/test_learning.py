@@ -122,3 +122,30 @@ def test_demo_state_resets_start_episodes_in_demo_states():
     with pytest.raises(ValueError, match="probability"):
         DemoStateResets(env, path, prob=1.5)
     env.close(); plain.close()
+
+
+def test_goal_features_scale_the_goals_and_resolve_millimetres():
+    import torch
+
+    from rlman_ms.learning import GoalFeatures, goal_policy_kwargs
+
+    env = make_env("RlmanReachRail-v1", "goal", reward_mode="sparse")
+    kwargs = goal_policy_kwargs(env)
+    assert kwargs["features_extractor_class"] is GoalFeatures
+    features = GoalFeatures(env.observation_space, **kwargs["features_extractor_kwargs"])
+    obs, _ = env.reset(seed=0)
+    batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}
+    out = features(batch)
+    n_obs = obs["observation"].shape[0]
+    assert out.shape == (1, features.features_dim) and features.features_dim == n_obs + 2 * 4 + 3
+    u = env.unwrapped
+    home, omega = u._home_pos.cpu().numpy().reshape(-1)[:3], u.workspace_half_size
+    np.testing.assert_allclose(out[0, n_obs:n_obs + 3].numpy(), (obs["achieved_goal"][:3] - home) / omega, atol=1e-5)
+    # the fine term: a 2 mm offset inside the success ball and a 4 mm one outside differ by
+    # ~0.19 in it (0.04 in the coarse coordinates); it saturates far away
+    fine = lambda offset: features({**batch, "desired_goal": batch["achieved_goal"] + torch.tensor([[offset, 0, 0, 0]])})[0, -3].item()
+    assert abs(fine(0.004) - fine(0.002)) > 0.15
+    assert fine(0.2) == pytest.approx(1.0, abs=1e-6) and fine(0.0) == 0.0
+    # no fine term when asked
+    assert GoalFeatures(env.observation_space, fine_scale=None).features_dim == n_obs + 8
+    env.close()
