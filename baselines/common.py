@@ -63,7 +63,8 @@ def build_parser(algo: str, description: str, *, total_steps: int, num_envs: int
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--goal-fine-scale", type=float, default=0.01,
-                   help="goal policies: metres of the fine goal-offset feature tanh((desired - achieved) / s); 0 leaves it out")
+                   help="goal policies: metres of the fine offset features tanh((desired - achieved) / s) and "
+                        "tanh(tool-to-site / s); 0 leaves them out")
     p.add_argument("--tag", default=None, help="a label appended to the algorithm name (algo+tag), e.g. for a hyperparameter variant")
     return p
 
@@ -160,6 +161,8 @@ class Run:
         self.make_kwargs = make_kwargs or {}
         self.wrap_env = wrap_env  # every env of the run
         self.wrap_train_env = wrap_train_env  # the training envs only (e.g. demo-state resets)
+        # runs made before the fine goal features existed have no goal_fine_scale: none
+        self.fine_scale = getattr(args, "goal_fine_scale", None) or None
         self.out = Path(args.out)
         self.ckpt = self.out / "checkpoint"
         self.progress = Progress()
@@ -168,15 +171,15 @@ class Run:
 
     # ---- envs
     def make_one(self, volume: Optional[str] = None, **kw):
-        env = make_env(self.args.env_id, self.kind, ignore_terminations=True, **env_kwargs(self.args, volume),
-                       **self.make_kwargs, **kw)
+        env = make_env(self.args.env_id, self.kind, ignore_terminations=True, fine_scale=self.fine_scale,
+                       **env_kwargs(self.args, volume), **self.make_kwargs, **kw)
         return self.wrap_env(env) if self.wrap_env else env
 
     def goal_policy_kwargs(self, **kwargs) -> dict:
         from rlman_ms.learning import goal_policy_kwargs
 
         probe = self.make_one()
-        out = goal_policy_kwargs(probe, fine_scale=getattr(self.args, "goal_fine_scale", 0.01) or None, **kwargs)
+        out = goal_policy_kwargs(probe, fine_scale=self.fine_scale, **kwargs)
         probe.close()
         return out
 
@@ -188,7 +191,7 @@ class Run:
             return self.wrap_train_env(env) if self.wrap_train_env else env
 
         return make_vec_env(self.args.env_id, self.args.num_envs, self.kind, seed=seed, wrap=wrap,
-                            ignore_terminations=True, **env_kwargs(self.args), **self.make_kwargs)
+                            ignore_terminations=True, fine_scale=self.fine_scale, **env_kwargs(self.args), **self.make_kwargs)
 
     # ---- files
     def prepare(self) -> Optional[str]:

@@ -87,15 +87,26 @@ class FlatEnv(_SingleEnv):
         return _scalar(obs), float(_scalar(reward)), term, trunc, _unbatch_info(info)
 
 
+FINE_OBS_KEYS = ("tcp_to_site",)
+"""Observation terms (offsets in workspace units) besides the goal that a policy must drive to
+within millimetres: the tool tip to the grasp site, where the rail is carried to a goal."""
+
+
 class GoalEnvWrapper(_SingleEnv):
     """A ManiSkill env made with obs_mode="state_dict" as a goal-conditioned gymnasium env:
-    Dict(observation, achieved_goal, desired_goal) and compute_reward (see the module doc)."""
+    Dict(observation, achieved_goal, desired_goal) and compute_reward (see the module doc).
 
-    def __init__(self, env: gym.Env, ignore_terminations: bool = False):
+    fine_scale (metres, None for none): the observation also gets tanh(offset / fine_scale) of
+    each FINE_OBS_KEYS offset it holds, so the networks resolve the 4 mm grasp range."""
+
+    def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = 0.01):
         super().__init__(env, ignore_terminations)
         u = env.unwrapped
         if u.obs_mode != "state_dict":
             raise ValueError(f"GoalEnvWrapper needs obs_mode='state_dict', the env has {u.obs_mode!r}")
+        if fine_scale is not None and not fine_scale > 0:
+            raise ValueError(f"fine_scale must be positive metres or None, got {fine_scale}")
+        self.fine_scale = fine_scale
         self.distance_threshold = float(u.success_threshold)
         info = u.get_info()
         self.condition_names = tuple(u.goal_conditions(info))
@@ -115,8 +126,14 @@ class GoalEnvWrapper(_SingleEnv):
     def _goal_obs(self, raw_obs: dict, info: dict) -> dict:
         from mani_skill.utils.common import flatten_state_dict
 
-        drop = set(self.env.unwrapped.GOAL_OBS_KEYS)
-        state = {"agent": raw_obs["agent"], "extra": {k: v for k, v in raw_obs["extra"].items() if k not in drop}}
+        u = self.env.unwrapped
+        drop = set(u.GOAL_OBS_KEYS)
+        extra = {k: v for k, v in raw_obs["extra"].items() if k not in drop}
+        if self.fine_scale:
+            for k in FINE_OBS_KEYS:
+                if k in extra:
+                    extra[f"{k}_fine"] = torch.tanh(extra[k] * (u.workspace_half_size / self.fine_scale))
+        state = {"agent": raw_obs["agent"], "extra": extra}
         observation = flatten_state_dict(state, use_torch=True)[0].to(torch.float32).cpu().numpy()
         achieved, desired = self.goals(info)
         return dict(observation=observation, achieved_goal=achieved, desired_goal=desired)
@@ -218,9 +235,10 @@ def _state_len(states) -> int:
 
 
 def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
-             render_mode: Optional[str] = None, image_size: int = 64, **env_kwargs) -> gym.Env:
+             render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = 0.01,
+             **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
-    reward_mode, randomization, volume, grasp_mode, ..."""
+    reward_mode, randomization, volume, grasp_mode, ... fine_scale: GoalEnvWrapper's."""
     import rlman_ms  # noqa: F401  (registers the envs)
     from rlman_ms.wrappers import EndoscopeGreyWrapper
 
@@ -235,7 +253,7 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         env_kwargs.setdefault("render_backend", "none")  # no Vulkan device needed for state-only work
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
     if kind == "goal":
-        env = GoalEnvWrapper(env, ignore_terminations)
+        env = GoalEnvWrapper(env, ignore_terminations, fine_scale)
     elif kind == "image":
         env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size), ignore_terminations)
     else:

@@ -149,3 +149,18 @@ def test_goal_features_scale_the_goals_and_resolve_millimetres():
     # no fine term when asked
     assert GoalFeatures(env.observation_space, fine_scale=None).features_dim == n_obs + 8
     env.close()
+
+
+def test_goal_obs_fine_tool_to_site_term():
+    fine = make_env("RlmanPickPlaceRail-v1", "goal", fine_scale=0.01)
+    plain = make_env("RlmanPickPlaceRail-v1", "goal", fine_scale=None)
+    a, _ = fine.reset(seed=4)
+    b, _ = plain.reset(seed=4)
+    assert a["observation"].shape[0] == b["observation"].shape[0] + 3
+    u = fine.unwrapped
+    offset = (u.grasp_site_pos - u.agent.tcp_pos)[0].numpy()
+    np.testing.assert_allclose(a["observation"][-3:], np.tanh(offset / 0.01), atol=1e-5)
+    np.testing.assert_allclose(a["observation"][:-3], b["observation"], atol=1e-6)
+    with pytest.raises(ValueError, match="fine_scale"):
+        make_env("RlmanPickPlaceRail-v1", "goal", fine_scale=-1.0)
+    fine.close(); plain.close()
