@@ -8,7 +8,7 @@ mean line, std band, standard-error band), ppr_presets.png (PickPlaceRail E1-E6 
 distance for the image-based reach runs); and results.csv / results.md: one row per setting
 with the final test success (mean, std, interquartile mean with a 95 % bootstrap confidence
 interval over seeds, as rliable computes it), fail rate, generalisation gap, env steps and wall
-time.
+time; runs.csv: the same figures, env steps and wall time for each run.
 """
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ def load_runs(root: Path) -> list[dict]:
         preset = args.get("randomization") or "default"
         if isinstance(preset, list):
             preset = ",".join(preset)
-        runs.append(dict(dir=d, args=args, curve=curve, summary=summary,
+        runs.append(dict(dir=d, rel=str(d.relative_to(root)), args=args, curve=curve, summary=summary,
                          key=(args["env_id"], args["algo"], preset, args["volume"], args["eval_volume"])))
     return runs
 
@@ -179,6 +179,21 @@ def results_table(runs: list[dict], out: Path) -> list[dict]:
                      f"{r['success_mean']:.2f} ± {r['success_std']:.2f} | {ci} | {r['fail_rate']:.2f} | {fmt(r['generalisation_gap'])} | "
                      f"{r['env_steps']} | {r['wall_time_min']} min |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
+    run_rows = []
+    for r in runs:
+        s = r["summary"]
+        if s is None:
+            continue
+        env_id, algo, preset, vol, eval_vol = r["key"]
+        run_rows.append(dict(env_id=env_id, algo=algo, randomization=preset, train_volume=vol, test_volume=eval_vol,
+                             seed=r["args"]["seed"], env_steps=s["env_steps"], wall_time_min=round(s["wall_time_s"] / 60, 1),
+                             test_success=s["test"]["success_at_end"], test_success_once=s["test"]["success_once"],
+                             fail_rate=s["test"]["fail_once"], generalisation_gap=s.get("generalisation_gap", ""),
+                             run=r["rel"]))
+    with open(out / "runs.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(run_rows[0]))
+        w.writeheader()
+        w.writerows(run_rows)
     return rows
 
 

@@ -151,6 +151,7 @@ def test_sweep_evaluate_and_plot(tmp_path):
     png = tmp_path / "fig" / "curves_RlmanReachTarget-v1.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = (tmp_path / "fig" / "results.md").read_text()
+    assert len(read_csv(tmp_path / "fig" / "runs.csv")) == 3  # one row per run
     assert "| RlmanReachTarget-v1 | ddpg_her | default | full -> full | 3 |" in table
 
 
