@@ -32,7 +32,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run as a script from a checkout
 
 import rlman_ms  # noqa: E402
-from rlman_ms.learning import GoalEnvWrapper, make_env  # noqa: E402
+from rlman_ms.learning import FINE_SCALE, GoalEnvWrapper, make_env  # noqa: E402
 from rlman_ms.randomization import PRESETS, VOLUMES  # noqa: E402
 
 EVAL_SEED_BASE = 1_000_000  # test episodes use seeds EVAL_SEED_BASE + i, disjoint from training's
@@ -62,7 +62,7 @@ def build_parser(algo: str, description: str, *, total_steps: int, num_envs: int
     p.add_argument("--final-eval-episodes", type=int, default=100)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--goal-fine-scale", type=float, default=0.01,
+    p.add_argument("--goal-fine-scale", type=float, default=FINE_SCALE,
                    help="goal policies: metres of the fine offset features tanh((desired - achieved) / s) and "
                         "tanh(tool-to-site / s); 0 leaves them out")
     p.add_argument("--tag", default=None, help="a label appended to the algorithm name (algo+tag), e.g. for a hyperparameter variant")

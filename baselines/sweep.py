@@ -111,21 +111,20 @@ def main(argv=None):
     opts.extra = extra
     root = Path(opts.root)
 
-    todo, skipped = [], []
+    todo, skipped, demo_sets = [], [], set()
     for env_id, algo, preset, volume, seed in itertools.product(opts.env_ids, opts.algos, opts.presets, opts.volumes, opts.seeds):
         out = run_dir(root, env_id, algo, preset, volume, seed, opts.tag)
         if (out / "summary.json").is_file():
             skipped.append(str(out))
             continue
         todo.append((command(env_id, algo, preset, volume, seed, out, opts), str(out)))
+        if algo.endswith("_her_demos"):
+            demo_sets.add((env_id, preset, volume))
     print(f"{len(todo)} runs to do ({sum((Path(o) / 'checkpoint').is_dir() for _, o in todo)} resume), "
           f"{len(skipped)} finished already")
     if not opts.dry_run:
-        needed = {(e, pr, v) for e, a, pr, v, _ in itertools.product(opts.env_ids, opts.algos, opts.presets, opts.volumes, [0])
-                  if a.endswith("_her_demos")}
-        for env_id, preset, volume in sorted(needed):
-            if any(f"/{env_id}/" in out and f"/{preset}-{volume}/" in out for _, out in todo):
-                ensure_demos(demo_file(root, env_id, preset, volume), env_id, preset, volume, opts.demo_episodes)
+        for env_id, preset, volume in sorted(demo_sets):
+            ensure_demos(demo_file(root, env_id, preset, volume), env_id, preset, volume, opts.demo_episodes)
     if opts.dry_run:
         for cmd, out in todo:
             print(out, "resume" if (Path(out) / "checkpoint").is_dir() else "new")

@@ -87,6 +87,8 @@ class FlatEnv(_SingleEnv):
         return _scalar(obs), float(_scalar(reward)), term, trunc, _unbatch_info(info)
 
 
+FINE_SCALE = 0.01
+"""Metres of the fine offset features, tanh(offset / FINE_SCALE): about 3x the 3 mm success radius."""
 FINE_OBS_KEYS = ("tcp_to_site",)
 """Observation terms (offsets in workspace units) besides the goal that a policy must drive to
 within millimetres: the tool tip to the grasp site, where the rail is carried to a goal."""
@@ -99,7 +101,7 @@ class GoalEnvWrapper(_SingleEnv):
     fine_scale (metres, None for none): the observation also gets tanh(offset / fine_scale) of
     each FINE_OBS_KEYS offset it holds, so the networks resolve the 4 mm grasp range."""
 
-    def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = 0.01):
+    def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = FINE_SCALE):
         super().__init__(env, ignore_terminations)
         u = env.unwrapped
         if u.obs_mode != "state_dict":
@@ -206,7 +208,6 @@ class DemoStateResets(gym.Wrapper):
         self.lengths = np.array([_state_len(st) for st in self.states])
         self.prob = float(prob)
         self.rng = np.random.default_rng(seed)
-        self.demo_resets = 0
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -224,7 +225,6 @@ class DemoStateResets(gym.Wrapper):
             else:
                 obs = _scalar(u.get_obs(u.get_info()))
             info = _unbatch_info(u.get_info())
-            self.demo_resets += 1
         return obs, info
 
 
@@ -235,7 +235,7 @@ def _state_len(states) -> int:
 
 
 def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
-             render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = 0.01,
+             render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = FINE_SCALE,
              **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
     reward_mode, randomization, volume, grasp_mode, ... fine_scale: GoalEnvWrapper's."""
@@ -347,7 +347,7 @@ def goal_feature_extractor():
 GoalFeatures = goal_feature_extractor()
 
 
-def goal_policy_kwargs(env: gym.Env, fine_scale: float | None = 0.01, **kwargs) -> dict:
+def goal_policy_kwargs(env: gym.Env, fine_scale: float | None = FINE_SCALE, **kwargs) -> dict:
     """policy_kwargs that put GoalFeatures (centred on env's p_home, scaled by its omega; the
     goal offset on fine_scale metres, None to leave it out) in front of SB3's networks."""
     u = env.unwrapped
