@@ -107,8 +107,10 @@ def _goal_points(env):
 
 def evaluate(predict: Callable, make: Callable, episodes: int, seed_base: int = EVAL_SEED_BASE,
              video_dir: Optional[str] = None) -> list[dict]:
-    """Run `episodes` fixed-length test episodes (seeds seed_base + i) with predict(obs) -> action;
-    make() builds the env. One dict per episode."""
+    """Run `episodes` test episodes (seeds seed_base + i) with predict(obs) -> action; make()
+    builds the env. An episode runs to the step limit (success must hold at the end) unless it
+    fails first: a fail (a collision, the rail off the table) ends it, unsuccessful, as the
+    tasks' termination defines it. One dict per episode."""
     env = make()
     rows = []
     try:
@@ -121,11 +123,12 @@ def evaluate(predict: Callable, make: Callable, episodes: int, seed_base: int = 
                 ret += reward
                 steps += 1
                 success_once |= bool(info["success"])
-                fail_once |= bool(info.get("fail", False))
-                if term or trunc:
+                failed = bool(info.get("fail", False))
+                fail_once |= failed
+                if term or trunc or failed:
                     break
             a1, d1 = _goal_points(env)
-            rows.append(dict(seed=seed_base + i, success_at_end=bool(info["success"]), success_once=success_once,
+            rows.append(dict(seed=seed_base + i, success_at_end=bool(info["success"]) and not fail_once, success_once=success_once,
                              fail_once=fail_once, fail_at_end=bool(info.get("fail", False)), ret=ret, steps=steps,
                              initial_distance=float(np.linalg.norm(d0 - a0)), final_distance=float(np.linalg.norm(d1 - a1))))
     finally:

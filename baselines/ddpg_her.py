@@ -51,10 +51,17 @@ class DDPGDemo(TD3):
                 action = self.policy.unscale_action(buffer_action)
         return action, buffer_action
 
+    @staticmethod
+    def td_target(rewards, dones, next_q, gamma: float):
+        """r + gamma Q', clipped to the returns a -1 / 0 reward allows, [-1 / (1 - gamma), 0].
+        Training episodes end only at a fail (FailEndsEpisode; time limits are not terminal):
+        a terminal transition is an absorbing failure, worth the minimum whatever the goal."""
+        q_min = -1.0 / (1.0 - gamma)
+        return th.where(dones > 0, th.full_like(rewards, q_min), rewards + gamma * next_q).clamp(q_min, 0.0)
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
-        q_min = -1.0 / (1.0 - self.gamma)  # returns of a -1 / 0 reward lie in [q_min, 0]
         actor_losses, critic_losses, bc_losses, kept = [], [], [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -74,7 +81,7 @@ class DDPGDemo(TD3):
                     noise = (th.randn_like(next_actions) * self.target_policy_noise).clamp(-self.target_noise_clip, self.target_noise_clip)
                     next_actions = (next_actions + noise).clamp(-1, 1)
                 next_q = th.cat(self.critic_target(next_obs, next_actions), dim=1).min(dim=1, keepdim=True)[0]
-                target_q = (rewards + (1 - dones) * self.gamma * next_q).clamp(q_min, 0.0)
+                target_q = self.td_target(rewards, dones, next_q, self.gamma)
             critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(obs, actions))
             critic_losses.append(critic_loss.item())
             self.critic.optimizer.zero_grad()
@@ -149,6 +156,8 @@ def main(argv=None):
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--demo-reset-prob", type=float, default=0.0,
                    help="with --demos: share of training episodes that start from a random demo state (Nair et al. 2018)")
+    p.add_argument("--fail-ends-episode", action="store_true",
+                   help="end training episodes at the first fail (a collision, the rail off the table), valued as an absorbing failure")
     p.add_argument("--n-sampled-goal", type=int, default=4)
     p.add_argument("--train-freq", type=int, default=10, help="env steps between updates")
     p.add_argument("--gradient-steps", type=int, default=4, help="updates each time (0.4 per env step, as in HER)")
@@ -158,10 +167,13 @@ def main(argv=None):
         raise SystemExit("ddpg_her.py trains one env in-process (--num-envs 1)")
     if args.demo_reset_prob and not args.demos:
         raise SystemExit("--demo-reset-prob needs --demos")
-    from rlman_ms.learning import DemoStateResets
+    from rlman_ms.learning import DemoStateResets, FailEndsEpisode
 
-    reset_wrap = (lambda env: DemoStateResets(env, args.demos, args.demo_reset_prob)) if args.demo_reset_prob else None
-    run = common.Run(args, "goal", off_policy=True, wrap_train_env=reset_wrap)
+    def train_wrap(env):
+        env = DemoStateResets(env, args.demos, args.demo_reset_prob) if args.demo_reset_prob else env
+        return FailEndsEpisode(env) if args.fail_ends_episode else env
+
+    run = common.Run(args, "goal", off_policy=True, wrap_train_env=train_wrap)
 
     def build(venv):
         n_act = venv.action_space.shape[0]

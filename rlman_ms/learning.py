@@ -228,6 +228,18 @@ class DemoStateResets(gym.Wrapper):
         return obs, info
 
 
+class FailEndsEpisode(gym.Wrapper):
+    """Training episodes end at the first fail (info["fail"]: a collision with an obstacle, the
+    rail off the table), as the tasks define it, while success does not end them (HER's
+    fixed-length episodes). A learner with a -1-per-step reward must then value such a terminal
+    transition as an absorbing failure (-1 forever, ddpg_her.py does), not as the end of the
+    penalties: otherwise ending the episode by a collision pays."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, bool(terminated) or bool(info.get("fail", False)), truncated, info
+
+
 def _state_len(states) -> int:
     while isinstance(states, dict):
         states = next(iter(states.values()))

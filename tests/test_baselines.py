@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rlman_ms.demos.generate import generate
@@ -59,7 +60,7 @@ def pick_demos(tmp_path_factory):
 def test_ddpg_her_with_demos(tmp_path, pick_demos):
     out = tmp_path / "ddpg"
     proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--total-steps", 300, "--learning-starts", 100,
-                      "--demos", pick_demos, "--out", out, *TINY)
+                      "--demos", pick_demos, "--demo-reset-prob", 0.5, "--fail-ends-episode", "--out", out, *TINY)
     assert "demo buffer: 2 episodes" in proc.stdout and "2 end in success" in proc.stdout
     assert (out / "demos" / "trajectory.state.pd_ee_delta_pos.physx_cpu.h5").is_file()  # converted with the replay tool
     check_outputs(out, 300)
@@ -188,3 +189,58 @@ def test_sweep_generates_demos_matched_to_the_preset_and_training_volume(tmp_pat
     check_outputs(run, 200)
     summary = json.loads((run / "summary.json").read_text())
     assert summary["eval_volume"] == "test"
+
+
+def _drive_into_tallest_obstacle(u):
+    """Action (numpy, pd_ee_delta_pos) that takes the tool over the tallest obstacle, then into its top."""
+    import torch
+
+    k = int(torch.argmax(u.obstacle_size[0, :, 2]))
+    goal = u.obstacle_centre[0, k].clone()
+    goal[2] = goal[2] + u.obstacle_size[0, k, 2] / 2 - 0.004
+    above = goal.clone()
+    above[2] = max(goal[2].item() + 0.02, u.agent.tcp_pos[0, 2].item())
+    target = above if torch.linalg.norm((u.agent.tcp_pos[0] - goal)[:2]) > 0.002 else goal
+    delta = ((target - u.agent.tcp_pos[0]) / u.step_size).clamp(-1, 1)
+    return np.concatenate([delta.numpy(), [1.0]]).astype(np.float32)
+
+
+def test_a_fail_ends_training_and_test_episodes():
+    """FailEndsEpisode ends a training episode at a collision (not otherwise); evaluate() ends a
+    test episode at its first fail and counts it unsuccessful."""
+    import common
+    from rlman_ms.learning import FailEndsEpisode, make_env
+
+    def steps_to_end(env):
+        env.reset(seed=0)
+        for t in range(1, 101):
+            _, _, term, trunc, info = env.step(_drive_into_tallest_obstacle(env.unwrapped))
+            if term or trunc:
+                return t, term, info
+
+    plain = make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True)
+    t, term, info = steps_to_end(plain)
+    assert t == 100 and not term  # fixed-length: the collision alone does not end it
+    ended = FailEndsEpisode(make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True))
+    t, term, info = steps_to_end(ended)
+    assert t < 60 and term and info["collision"] and info["fail"] and not info["is_success"]
+
+    envs = []
+
+    def make():
+        envs.append(make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True))
+        return envs[-1]
+
+    rows = common.evaluate(lambda obs: _drive_into_tallest_obstacle(envs[-1].unwrapped), make, 1, seed_base=0)
+    assert rows[0]["steps"] < 60 and rows[0]["fail_once"] and rows[0]["fail_at_end"] and not rows[0]["success_at_end"]
+
+
+def test_ddpg_values_a_fail_as_an_absorbing_failure():
+    import torch
+    from ddpg_her import DDPGDemo
+
+    r = torch.tensor([[-1.0], [-1.0], [0.0], [-1.0]])
+    done = torch.tensor([[0.0], [1.0], [0.0], [0.0]])
+    next_q = torch.tensor([[-10.0], [-3.0], [5.0], [-80.0]])
+    target = DDPGDemo.td_target(r, done, next_q, 0.98)
+    assert torch.allclose(target, torch.tensor([[-10.8], [-50.0], [0.0], [-50.0]]))  # clipped to [-50, 0]
