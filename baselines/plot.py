@@ -91,28 +91,36 @@ def plot_curves(runs: list[dict], out: Path) -> list[Path]:
 
 
 def plot_presets(runs: list[dict], out: Path, env_id: str = "RlmanPickPlaceRail-v1"):
-    groups = defaultdict(lambda: dict(train=[], test=[]))
+    """E1-E6 runs trained on `train` and tested on both volumes: one panel of bar pairs per
+    algorithm variant (runs of different variants are never pooled)."""
+    groups = defaultdict(lambda: defaultdict(lambda: dict(train=[], test=[])))
     for r in runs:
         s, a = r["summary"], r["args"]
         if s is None or a["env_id"] != env_id or a["volume"] != "train" or a["eval_volume"] != "test":
             continue
         preset = a.get("randomization") or "default"
         if isinstance(preset, str) and preset.startswith("E"):
-            groups[preset]["train"].append(s["final"]["train"]["success_at_end"])
-            groups[preset]["test"].append(s["final"]["test"]["success_at_end"])
+            g = groups[a["algo"]][preset]
+            g["train"].append(s["final"]["train"]["success_at_end"])
+            g["test"].append(s["final"]["test"]["success_at_end"])
     if not groups:
         return None
-    presets = sorted(groups)
-    x = np.arange(len(presets))
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for i, vol in enumerate(("train", "test")):
-        vals = [np.mean(groups[p][vol]) for p in presets]
-        errs = [np.std(groups[p][vol]) for p in presets]
-        ax.bar(x + (i - 0.5) * 0.38, vals, 0.38, yerr=errs, capsize=3, label=f"tested on {vol}")
-    ax.set_xticks(x, [f"{p}\n(n={len(groups[p]['test'])})" for p in presets])
-    ax.set(title=f"{env_id}: trained on train, tested on train / test", ylabel="success at episode end", ylim=(0, 1.05))
-    ax.legend()
-    ax.grid(axis="y", alpha=0.3)
+    algos = sorted(groups)
+    fig, axes = plt.subplots(len(algos), 1, figsize=(6.4, 2.9 * len(algos)), squeeze=False)
+    for ax, algo in zip(axes[:, 0], algos):
+        presets = sorted(groups[algo])
+        x = np.arange(len(presets))
+        steps = sorted({r["summary"]["env_steps"] for r in runs if r["summary"] and r["args"]["algo"] == algo
+                        and r["args"]["env_id"] == env_id and r["args"]["volume"] == "train"})
+        for i, vol in enumerate(("train", "test")):
+            vals = [np.mean(groups[algo][p][vol]) for p in presets]
+            errs = [np.std(groups[algo][p][vol]) for p in presets]
+            ax.bar(x + (i - 0.5) * 0.38, vals, 0.38, yerr=errs, capsize=3, label=f"tested on {vol}")
+        ax.set_xticks(x, [f"{p} (n={len(groups[algo][p]['test'])})" for p in presets])
+        ax.set(title=f"{algo}, {'/'.join(f'{n // 1000}k' for n in steps)} env steps", ylabel="success at episode end", ylim=(0, 1.05))
+        ax.grid(axis="y", alpha=0.3)
+    axes[0, 0].legend(loc="lower left")
+    fig.suptitle(f"{env_id}: trained on train, tested on train / test")
     fig.tight_layout()
     path = out / "ppr_presets.png"
     fig.savefig(path, dpi=120)
