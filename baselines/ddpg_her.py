@@ -54,7 +54,7 @@ class DDPGDemo(TD3):
     @staticmethod
     def td_target(rewards, dones, next_q, gamma: float):
         """r + gamma Q', clipped to the returns a -1 / 0 reward allows, [-1 / (1 - gamma), 0].
-        Training episodes end only at a fail (FailEndsEpisode; time limits are not terminal):
+        Training episodes end only at a fail (make_env(fail_ends_episode=True); time limits are not terminal):
         a terminal transition is an absorbing failure, worth the minimum whatever the goal."""
         q_min = -1.0 / (1.0 - gamma)
         return th.where(dones > 0, th.full_like(rewards, q_min), rewards + gamma * next_q).clamp(q_min, 0.0)
@@ -167,13 +167,11 @@ def main(argv=None):
         raise SystemExit("ddpg_her.py trains one env in-process (--num-envs 1)")
     if args.demo_reset_prob and not args.demos:
         raise SystemExit("--demo-reset-prob needs --demos")
-    from rlman_ms.learning import DemoStateResets, FailEndsEpisode
+    from rlman_ms.learning import DemoStateResets
 
-    def train_wrap(env):
-        env = DemoStateResets(env, args.demos, args.demo_reset_prob) if args.demo_reset_prob else env
-        return FailEndsEpisode(env) if args.fail_ends_episode else env
-
-    run = common.Run(args, "goal", off_policy=True, wrap_train_env=train_wrap)
+    reset_wrap = (lambda env: DemoStateResets(env, args.demos, args.demo_reset_prob)) if args.demo_reset_prob else None
+    run = common.Run(args, "goal", off_policy=True, wrap_train_env=reset_wrap,
+                     make_kwargs=dict(fail_ends_episode=True) if args.fail_ends_episode else None)
 
     def build(venv):
         n_act = venv.action_space.shape[0]

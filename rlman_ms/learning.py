@@ -55,17 +55,26 @@ def _unbatched_space(space: gym.spaces.Box) -> gym.spaces.Box:
 class _SingleEnv(gym.Wrapper):
     """Common part: one CPU ManiSkill env -> numpy, no batch dim; optional fixed-length episodes."""
 
-    def __init__(self, env: gym.Env, ignore_terminations: bool = False):
+    def __init__(self, env: gym.Env, ignore_terminations: bool = False, fail_ends_episode: bool = False):
         super().__init__(env)
         u = env.unwrapped
         if u.num_envs != 1 or u.gpu_sim_enabled:
             raise ValueError(f"{type(self).__name__} wraps one CPU env (num_envs=1, physx_cpu); got num_envs={u.num_envs}, "
                              f"sim_backend={u.backend.sim_backend!r}. For many envs use make_vec_env (processes).")
         self.ignore_terminations = ignore_terminations
+        self.fail_ends_episode = fail_ends_episode
         self.action_space = u.single_action_space
 
-    def _flags(self, terminated, truncated):
-        term = False if self.ignore_terminations else bool(_scalar(terminated))
+    def _flags(self, terminated, truncated, info):
+        """ignore_terminations: success does not end an episode (HER's fixed-length episodes);
+        with fail_ends_episode a fail (a collision with an obstacle, the rail off the table)
+        still does, as the tasks define it. A learner with a -1-per-step reward must then value
+        that terminal transition as an absorbing failure (ddpg_her.py does), not as the end of
+        the penalties: otherwise ending the episode by a collision pays."""
+        if not self.ignore_terminations:
+            term = bool(_scalar(terminated))
+        else:
+            term = self.fail_ends_episode and bool(_scalar(info.get("fail", False)))
         return term, bool(_scalar(truncated))
 
 
@@ -73,8 +82,8 @@ class FlatEnv(_SingleEnv):
     """A ManiSkill env with obs_mode="state" (or an image wrapper on top) as a plain
     gymnasium env for SB3."""
 
-    def __init__(self, env: gym.Env, ignore_terminations: bool = False):
-        super().__init__(env, ignore_terminations)
+    def __init__(self, env: gym.Env, ignore_terminations: bool = False, fail_ends_episode: bool = False):
+        super().__init__(env, ignore_terminations, fail_ends_episode)
         self.observation_space = _unbatched_space(env.observation_space)
 
     def reset(self, *, seed=None, options=None):
@@ -83,7 +92,7 @@ class FlatEnv(_SingleEnv):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        term, trunc = self._flags(terminated, truncated)
+        term, trunc = self._flags(terminated, truncated, info)
         return _scalar(obs), float(_scalar(reward)), term, trunc, _unbatch_info(info)
 
 
@@ -101,8 +110,9 @@ class GoalEnvWrapper(_SingleEnv):
     fine_scale (metres, None for none): the observation also gets tanh(offset / fine_scale) of
     each FINE_OBS_KEYS offset it holds, so the networks resolve the 4 mm grasp range."""
 
-    def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = FINE_SCALE):
-        super().__init__(env, ignore_terminations)
+    def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = FINE_SCALE,
+                 fail_ends_episode: bool = False):
+        super().__init__(env, ignore_terminations, fail_ends_episode)
         u = env.unwrapped
         if u.obs_mode != "state_dict":
             raise ValueError(f"GoalEnvWrapper needs obs_mode='state_dict', the env has {u.obs_mode!r}")
@@ -155,7 +165,7 @@ class GoalEnvWrapper(_SingleEnv):
     def step(self, action):
         raw, reward, terminated, truncated, info = self.env.step(action)
         obs = self._goal_obs(raw, info)
-        term, trunc = self._flags(terminated, truncated)
+        term, trunc = self._flags(terminated, truncated, info)
         return obs, float(_scalar(reward)), term, trunc, _unbatch_info(info)
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
@@ -228,18 +238,6 @@ class DemoStateResets(gym.Wrapper):
         return obs, info
 
 
-class FailEndsEpisode(gym.Wrapper):
-    """Training episodes end at the first fail (info["fail"]: a collision with an obstacle, the
-    rail off the table), as the tasks define it, while success does not end them (HER's
-    fixed-length episodes). A learner with a -1-per-step reward must then value such a terminal
-    transition as an absorbing failure (-1 forever, ddpg_her.py does), not as the end of the
-    penalties: otherwise ending the episode by a collision pays."""
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        return obs, reward, bool(terminated) or bool(info.get("fail", False)), truncated, info
-
-
 def _state_len(states) -> int:
     while isinstance(states, dict):
         states = next(iter(states.values()))
@@ -248,9 +246,10 @@ def _state_len(states) -> int:
 
 def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
              render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = FINE_SCALE,
-             **env_kwargs) -> gym.Env:
+             fail_ends_episode: bool = False, **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
-    reward_mode, randomization, volume, grasp_mode, ... fine_scale: GoalEnvWrapper's."""
+    reward_mode, randomization, volume, grasp_mode, ... fine_scale: GoalEnvWrapper's;
+    fail_ends_episode: with ignore_terminations, a fail still ends the episode (_SingleEnv._flags)."""
     import rlman_ms  # noqa: F401  (registers the envs)
     from rlman_ms.wrappers import EndoscopeGreyWrapper
 
@@ -265,11 +264,11 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         env_kwargs.setdefault("render_backend", "none")  # no Vulkan device needed for state-only work
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
     if kind == "goal":
-        env = GoalEnvWrapper(env, ignore_terminations, fine_scale)
+        env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode)
     elif kind == "image":
-        env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size), ignore_terminations)
+        env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size), ignore_terminations, fail_ends_episode)
     else:
-        env = FlatEnv(env, ignore_terminations)
+        env = FlatEnv(env, ignore_terminations, fail_ends_episode)
     if seed is not None:
         env.reset(seed=seed)
         env.action_space.seed(seed)

@@ -22,6 +22,19 @@ def goal_action(env, gain=1.0, jaw=1.0):
     return torch.cat([delta, torch.full((delta.shape[0], 1), jaw)], dim=1)
 
 
+def into_obstacle_action(u):
+    """(1, 4) pd_ee_delta_pos action that takes the tool over the tallest obstacle of an
+    obstacles env (unwrapped, one env), then 4 mm down into its top face."""
+    k = int(torch.argmax(u.obstacle_size[0, :, 2]))
+    goal = u.obstacle_centre[0, k].clone()
+    goal[2] = goal[2] + u.obstacle_size[0, k, 2] / 2 - 0.004
+    above = goal.clone()
+    above[2] = max(goal[2].item() + 0.02, u.agent.tcp_pos[0, 2].item())
+    target = above if torch.linalg.norm((u.agent.tcp_pos[0] - goal)[:2]) > 0.002 else goal
+    delta = ((target - u.agent.tcp_pos[0]) / u.step_size).clamp(-1, 1)
+    return torch.cat([delta, torch.ones(1)])[None]
+
+
 @pytest.fixture(autouse=True)
 def _torch_threads():
     torch.set_num_threads(1)

@@ -191,37 +191,27 @@ def test_sweep_generates_demos_matched_to_the_preset_and_training_volume(tmp_pat
     assert summary["eval_volume"] == "test"
 
 
-def _drive_into_tallest_obstacle(u):
-    """Action (numpy, pd_ee_delta_pos) that takes the tool over the tallest obstacle, then into its top."""
-    import torch
-
-    k = int(torch.argmax(u.obstacle_size[0, :, 2]))
-    goal = u.obstacle_centre[0, k].clone()
-    goal[2] = goal[2] + u.obstacle_size[0, k, 2] / 2 - 0.004
-    above = goal.clone()
-    above[2] = max(goal[2].item() + 0.02, u.agent.tcp_pos[0, 2].item())
-    target = above if torch.linalg.norm((u.agent.tcp_pos[0] - goal)[:2]) > 0.002 else goal
-    delta = ((target - u.agent.tcp_pos[0]) / u.step_size).clamp(-1, 1)
-    return np.concatenate([delta.numpy(), [1.0]]).astype(np.float32)
-
-
 def test_a_fail_ends_training_and_test_episodes():
-    """FailEndsEpisode ends a training episode at a collision (not otherwise); evaluate() ends a
+    """fail_ends_episode ends a training episode at a collision (not otherwise); evaluate() ends a
     test episode at its first fail and counts it unsuccessful."""
     import common
-    from rlman_ms.learning import FailEndsEpisode, make_env
+    from conftest import into_obstacle_action
+    from rlman_ms.learning import make_env
+
+    def drive(u):
+        return into_obstacle_action(u)[0].numpy().astype(np.float32)
 
     def steps_to_end(env):
         env.reset(seed=0)
         for t in range(1, 101):
-            _, _, term, trunc, info = env.step(_drive_into_tallest_obstacle(env.unwrapped))
+            _, _, term, trunc, info = env.step(drive(env.unwrapped))
             if term or trunc:
                 return t, term, info
 
     plain = make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True)
     t, term, info = steps_to_end(plain)
     assert t == 100 and not term  # fixed-length: the collision alone does not end it
-    ended = FailEndsEpisode(make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True))
+    ended = make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True, fail_ends_episode=True)
     t, term, info = steps_to_end(ended)
     assert t < 60 and term and info["collision"] and info["fail"] and not info["is_success"]
 
@@ -231,7 +221,7 @@ def test_a_fail_ends_training_and_test_episodes():
         envs.append(make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True))
         return envs[-1]
 
-    rows = common.evaluate(lambda obs: _drive_into_tallest_obstacle(envs[-1].unwrapped), make, 1, seed_base=0)
+    rows = common.evaluate(lambda obs: drive(envs[-1].unwrapped), make, 1, seed_base=0)
     assert rows[0]["steps"] < 60 and rows[0]["fail_once"] and rows[0]["fail_at_end"] and not rows[0]["success_at_end"]
 
 

@@ -12,7 +12,7 @@ from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 from rlman_ms import geometry as geo
 from rlman_ms import randomization as rnd
 from rlman_ms.experts import make_expert
-from conftest import make
+from conftest import into_obstacle_action, make
 
 RAIL_TASKS = ("RlmanPickRail-v1", "RlmanPickPlaceRail-v1", "RlmanRetrieveRailKidney-v1", "RlmanPickPlaceRailObstacles-v1")
 
@@ -215,15 +215,8 @@ def test_driving_the_tool_into_an_obstacle_fails_the_episode():
     env = make("RlmanPickPlaceRailObstacles-v1")
     u = env.unwrapped
     env.reset(seed=0)
-    k = int(torch.argmax(u.obstacle_size[0, :, 2]))  # the tallest
-    goal = u.obstacle_centre[0, k].clone()
-    goal[2] = goal[2] + u.obstacle_size[0, k, 2] / 2 - 0.004  # 4 mm into its top face
     for _ in range(60):
-        above = goal.clone()
-        above[2] = max(goal[2].item() + 0.02, u.agent.tcp_pos[0, 2].item())
-        target = above if torch.linalg.norm((u.agent.tcp_pos[0] - goal)[:2]) > 0.002 else goal
-        delta = ((target - u.agent.tcp_pos[0]) / u.step_size).clamp(-1, 1)
-        _, _, term, _, info = env.step(torch.cat([delta, torch.ones(1)])[None])
+        _, _, term, _, info = env.step(into_obstacle_action(u))
         if term.item():
             break
     assert info["collision"].item() and info["fail"].item() and term.item()
