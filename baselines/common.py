@@ -281,6 +281,12 @@ class Run:
             return action
         return predict
 
+    def write_start_row(self, model, venv):
+        """metrics.csv's epoch-0 row: the test figures of the policy before its first env step
+        (after pretraining); it starts the file, so a restarted fresh run does not repeat it."""
+        s = summarise(evaluate(self.eval_predict(model, venv), lambda: self.make_one(self.args.eval_volume), self.args.eval_episodes))
+        self._write_rows([dict(epoch=0, env_steps=0, train_episodes=0, wall_time_s=round(self.wall_time(), 1), **s)], mode="w")
+
     def end_epoch(self, model, venv):
         rows = evaluate(self.eval_predict(model, venv), lambda: self.make_one(self.args.eval_volume), self.args.eval_episodes)
         s = summarise(rows)

@@ -115,6 +115,43 @@ class DDPGDemo(TD3):
             self.logger.record("train/q_filter_kept", np.mean(kept))
 
 
+def pretrain_on_demos(model, venv, steps: int, progress: bool = True) -> None:
+    """Before the first env step: fit the observation normaliser to the demo states, then train
+    the actor by behaviour cloning on the demo transitions as recorded (no relabelled goals) and
+    the critic on their TD targets (HER-relabelled), so RL starts from the demonstrator's policy
+    and a critic that values it instead of a random actor that takes thousands of episodes to
+    reach the later stages of a long task."""
+    from tqdm import tqdm
+
+    buf, norm = model.demo_buffer, model._vec_normalize_env
+    if norm is not None and norm.norm_obs:
+        for key, rms in (norm.obs_rms.items() if isinstance(norm.obs_rms, dict) else [(None, norm.obs_rms)]):
+            data = buf.observations[key] if key is not None else buf.observations
+            rms.update(data[:buf.pos].reshape(buf.pos, -1))
+    model.policy.set_training_mode(True)
+    her_ratio, first_bc_loss = buf.her_ratio, None
+    for _ in tqdm(range(steps), desc="BC pretraining", disable=not progress, mininterval=5):
+        demo = buf.sample(model.batch_size, env=norm)
+        with th.no_grad():
+            next_q = th.cat(model.critic_target(demo.next_observations, model.actor_target(demo.next_observations)), dim=1).min(dim=1, keepdim=True)[0]
+            target_q = model.td_target(demo.rewards, demo.dones, next_q, model.gamma)
+        critic_loss = sum(F.mse_loss(q, target_q) for q in model.critic(demo.observations, demo.actions))
+        model.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        model.critic.optimizer.step()
+        buf.her_ratio = 0.0  # clone each action for the goal it was recorded with
+        real = buf.sample(model.batch_size, env=norm)
+        buf.her_ratio = her_ratio
+        bc_loss = ((model.actor(real.observations) - real.actions) ** 2).sum(dim=1).mean()
+        model.actor.optimizer.zero_grad()
+        bc_loss.backward()
+        model.actor.optimizer.step()
+        polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
+        polyak_update(model.actor.parameters(), model.actor_target.parameters(), model.tau)
+        first_bc_loss = bc_loss.item() if first_bc_loss is None else first_bc_loss
+    print(f"BC pretraining: {steps} updates, BC loss {first_bc_loss:.4f} -> {bc_loss.item():.4f}, critic loss {critic_loss.item():.4f}")
+
+
 def demo_buffer(path: str, run: common.Run, venv, n_sampled_goal: int) -> HerReplayBuffer:
     """A HER buffer holding the demonstrations, re-run in a goal env of the training settings."""
     from rlman_ms.demos import convert, load_goal_transitions, load_trajectories
@@ -158,6 +195,8 @@ def main(argv=None):
                    help="with --demos: share of training episodes that start from a random demo state (Nair et al. 2018)")
     p.add_argument("--fail-ends-episode", action="store_true",
                    help="end training episodes at the first fail (a collision, the rail off the table), valued as an absorbing failure")
+    p.add_argument("--bc-pretrain-steps", type=int, default=0,
+                   help="with --demos: behaviour-cloning updates of the actor (and TD updates of the critic) on the demos before the first env step")
     p.add_argument("--n-sampled-goal", type=int, default=4)
     p.add_argument("--train-freq", type=int, default=10, help="env steps between updates")
     p.add_argument("--gradient-steps", type=int, default=4, help="updates each time (0.4 per env step, as in HER)")
@@ -167,6 +206,8 @@ def main(argv=None):
         raise SystemExit("ddpg_her.py trains one env in-process (--num-envs 1)")
     if args.demo_reset_prob and not args.demos:
         raise SystemExit("--demo-reset-prob needs --demos")
+    if args.bc_pretrain_steps and not args.demos:
+        raise SystemExit("--bc-pretrain-steps needs --demos")
     from rlman_ms.learning import DemoStateResets
 
     reset_wrap = (lambda env: DemoStateResets(env, args.demos, args.demo_reset_prob)) if args.demo_reset_prob else None
@@ -191,6 +232,9 @@ def main(argv=None):
         if args.demos:
             model.demo_buffer = demo_buffer(args.demos, run, venv, args.n_sampled_goal)
             model.demo_batch_size, model.bc_weight = args.demo_batch_size, args.bc_weight
+            if args.bc_pretrain_steps and model.num_timesteps == 0:  # a fresh run, not a resumed one
+                pretrain_on_demos(model, venv, args.bc_pretrain_steps, progress=not args.no_progress)
+                run.write_start_row(model, venv)
 
     return common.train(run, build, lambda path, venv: DDPGDemo.load(path, env=venv, device="cpu"), after_build=attach_demos)
 

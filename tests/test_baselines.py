@@ -3,6 +3,7 @@ a killed run; evaluate, sweep (local pool and Ray) and plot work on the results.
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -37,6 +38,9 @@ def read_csv(path):
 
 def check_outputs(out: Path, total_steps: int, episode_steps: int = 100, num_envs: int = 1):
     rows = read_csv(out / "metrics.csv")
+    if rows and rows[0]["epoch"] == "0":  # the pretrained policy's row (ddpg_her.py --bc-pretrain-steps)
+        assert rows[0]["env_steps"] == "0"
+        rows = rows[1:]
     assert [int(r["epoch"]) for r in rows] == list(range(1, len(rows) + 1))
     assert len(rows) == total_steps // (episode_steps * num_envs)
     for r in rows:
@@ -60,8 +64,13 @@ def pick_demos(tmp_path_factory):
 def test_ddpg_her_with_demos(tmp_path, pick_demos):
     out = tmp_path / "ddpg"
     proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--total-steps", 300, "--learning-starts", 100,
-                      "--demos", pick_demos, "--demo-reset-prob", 0.5, "--fail-ends-episode", "--out", out, *TINY)
+                      "--demos", pick_demos, "--demo-reset-prob", 0.5, "--fail-ends-episode", "--bc-pretrain-steps", 200,
+                      "--out", out, *TINY)
     assert "demo buffer: 2 episodes" in proc.stdout and "2 end in success" in proc.stdout
+    # the pretraining fits the demo actions, and the pretrained policy's test is metrics.csv's first row
+    bc = re.search(r"BC pretraining: 200 updates, BC loss ([0-9.]+) -> ([0-9.]+)", proc.stdout)
+    assert bc and float(bc.group(2)) < 0.5 * float(bc.group(1)), proc.stdout
+    assert read_csv(out / "metrics.csv")[0]["epoch"] == "0"
     assert (out / "demos" / "trajectory.state.pd_ee_delta_pos.physx_cpu.h5").is_file()  # converted with the replay tool
     check_outputs(out, 300)
 
