@@ -115,12 +115,12 @@ class DDPGDemo(TD3):
             self.logger.record("train/q_filter_kept", np.mean(kept))
 
 
-def pretrain_on_demos(model, venv, steps: int, progress: bool = True) -> None:
+def pretrain_on_demos(model, steps: int, progress: bool = True) -> None:
     """Before the first env step: fit the observation normaliser to the demo states, then train
     the actor by behaviour cloning on the demo transitions as recorded (no relabelled goals) and
     the critic on their TD targets (HER-relabelled), so RL starts from the demonstrator's policy
-    and a critic that values it instead of a random actor that takes thousands of episodes to
-    reach the later stages of a long task."""
+    and a critic that values it (on the kidney and obstacle tasks that head start was lost within
+    the first epoch of RL: baselines/README.md)."""
     from tqdm import tqdm
 
     buf, norm = model.demo_buffer, model._vec_normalize_env
@@ -233,7 +233,7 @@ def main(argv=None):
             model.demo_buffer = demo_buffer(args.demos, run, venv, args.n_sampled_goal)
             model.demo_batch_size, model.bc_weight = args.demo_batch_size, args.bc_weight
             if args.bc_pretrain_steps and model.num_timesteps == 0:  # a fresh run, not a resumed one
-                pretrain_on_demos(model, venv, args.bc_pretrain_steps, progress=not args.no_progress)
+                pretrain_on_demos(model, args.bc_pretrain_steps, progress=not args.no_progress)
                 run.write_start_row(model, venv)
 
     return common.train(run, build, lambda path, venv: DDPGDemo.load(path, env=venv, device="cpu"), after_build=attach_demos)
