@@ -281,21 +281,23 @@ class Run:
             return action
         return predict
 
-    def write_start_row(self, model, venv):
-        """metrics.csv's epoch-0 row: the test figures of the policy before its first env step
-        (after pretraining); it starts the file, so a restarted fresh run does not repeat it."""
+    def _test_row(self, model, venv) -> dict:
+        """An epoch test on the test volume, as a metrics.csv row for the current epoch."""
         s = summarise(evaluate(self.eval_predict(model, venv), lambda: self.make_one(self.args.eval_volume), self.args.eval_episodes))
-        self._write_rows([dict(epoch=0, env_steps=0, train_episodes=0, wall_time_s=round(self.wall_time(), 1), **s)], mode="w")
+        return dict(epoch=self.progress.epoch, env_steps=int(model.num_timesteps), train_episodes=self.progress.train_episodes,
+                    wall_time_s=round(self.wall_time(), 1), **s)
+
+    def write_start_row(self, model, venv):
+        """metrics.csv's epoch-0 row: the test of the policy before its first env step (after
+        pretraining); it starts the file, so a restarted fresh run does not repeat it."""
+        self._write_rows([self._test_row(model, venv)], mode="w")
 
     def end_epoch(self, model, venv):
-        rows = evaluate(self.eval_predict(model, venv), lambda: self.make_one(self.args.eval_volume), self.args.eval_episodes)
-        s = summarise(rows)
         self.progress.epoch += 1
-        row = dict(epoch=self.progress.epoch, env_steps=int(model.num_timesteps), train_episodes=self.progress.train_episodes,
-                   wall_time_s=round(self.wall_time(), 1), **s)
+        row = self._test_row(model, venv)
         self._write_rows([row])
         for k in ("success_at_end", "success_once", "fail_once", "return", "final_distance"):
-            model.logger.record(f"eval/{k}", s[k])
+            model.logger.record(f"eval/{k}", row[k])
         model.logger.record("time/epoch", self.progress.epoch)
         model.logger.dump(model.num_timesteps)
         self.save_checkpoint(model, venv)

@@ -59,6 +59,53 @@ class DDPGDemo(TD3):
         q_min = -1.0 / (1.0 - gamma)
         return th.where(dones > 0, th.full_like(rewards, q_min), rewards + gamma * next_q).clamp(q_min, 0.0)
 
+    def _critic_step(self, obs, next_obs, actions, rewards, dones) -> float:
+        """One critic update towards the clipped TD target of the target networks; its loss."""
+        with th.no_grad():
+            next_actions = self.actor_target(next_obs)
+            if self.target_noise_clip > 0:  # TD3's target policy smoothing
+                noise = (th.randn_like(next_actions) * self.target_policy_noise).clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (next_actions + noise).clamp(-1, 1)
+            next_q = th.cat(self.critic_target(next_obs, next_actions), dim=1).min(dim=1, keepdim=True)[0]
+            target_q = self.td_target(rewards, dones, next_q, self.gamma)
+        critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(obs, actions))
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        self.critic.optimizer.step()
+        return critic_loss.item()
+
+    def _update_targets(self) -> None:
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+
+    def pretrain_on_demos(self, steps: int, progress: bool = True) -> None:
+        """Before the first env step: fit the observation normaliser to the demo states, then
+        train the actor by behaviour cloning on the demo transitions as recorded (no relabelled
+        goals) and the critic on their TD targets (HER-relabelled), so RL starts from the
+        demonstrator's policy and a critic that values it (on the kidney and obstacle tasks that
+        head start was lost within the first epoch of RL: baselines/README.md)."""
+        from tqdm import tqdm
+
+        buf, norm = self.demo_buffer, self._vec_normalize_env
+        if norm is not None and norm.norm_obs:  # goal observations: a normaliser per normalised key
+            for key, rms in norm.obs_rms.items():
+                rms.update(buf.observations[key][:buf.pos].reshape(buf.pos, -1))
+        self.policy.set_training_mode(True)
+        her_ratio, first_bc_loss = buf.her_ratio, None
+        for _ in tqdm(range(steps), desc="BC pretraining", disable=not progress, mininterval=5):
+            demo = buf.sample(self.batch_size, env=norm)
+            critic_loss = self._critic_step(demo.observations, demo.next_observations, demo.actions, demo.rewards, demo.dones)
+            buf.her_ratio = 0.0  # clone each action for the goal it was recorded with
+            real = buf.sample(self.batch_size, env=norm)
+            buf.her_ratio = her_ratio
+            bc_loss = ((self.actor(real.observations) - real.actions) ** 2).sum(dim=1).mean()
+            self.actor.optimizer.zero_grad()
+            bc_loss.backward()
+            self.actor.optimizer.step()
+            self._update_targets()
+            first_bc_loss = bc_loss.item() if first_bc_loss is None else first_bc_loss
+        print(f"BC pretraining: {steps} updates, BC loss {first_bc_loss:.4f} -> {bc_loss.item():.4f}, critic loss {critic_loss:.4f}")
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
@@ -75,18 +122,7 @@ class DDPGDemo(TD3):
                 obs = {k: th.cat([v, demo.observations[k]]) for k, v in obs.items()}
                 next_obs = {k: th.cat([v, demo.next_observations[k]]) for k, v in next_obs.items()}
                 actions, rewards, dones = th.cat([actions, demo.actions]), th.cat([rewards, demo.rewards]), th.cat([dones, demo.dones])
-            with th.no_grad():
-                next_actions = self.actor_target(next_obs)
-                if self.target_noise_clip > 0:  # TD3's target policy smoothing
-                    noise = (th.randn_like(next_actions) * self.target_policy_noise).clamp(-self.target_noise_clip, self.target_noise_clip)
-                    next_actions = (next_actions + noise).clamp(-1, 1)
-                next_q = th.cat(self.critic_target(next_obs, next_actions), dim=1).min(dim=1, keepdim=True)[0]
-                target_q = self.td_target(rewards, dones, next_q, self.gamma)
-            critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(obs, actions))
-            critic_losses.append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
+            critic_losses.append(self._critic_step(obs, next_obs, actions, rewards, dones))
 
             if self._n_updates % self.policy_delay == 0:
                 pi = self.actor(obs)
@@ -104,8 +140,7 @@ class DDPGDemo(TD3):
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()
                 self.actor.optimizer.step()
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                self._update_targets()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/critic_loss", np.mean(critic_losses))
         if actor_losses:
@@ -113,43 +148,6 @@ class DDPGDemo(TD3):
         if bc_losses:
             self.logger.record("train/bc_loss", np.mean(bc_losses))
             self.logger.record("train/q_filter_kept", np.mean(kept))
-
-
-def pretrain_on_demos(model, steps: int, progress: bool = True) -> None:
-    """Before the first env step: fit the observation normaliser to the demo states, then train
-    the actor by behaviour cloning on the demo transitions as recorded (no relabelled goals) and
-    the critic on their TD targets (HER-relabelled), so RL starts from the demonstrator's policy
-    and a critic that values it (on the kidney and obstacle tasks that head start was lost within
-    the first epoch of RL: baselines/README.md)."""
-    from tqdm import tqdm
-
-    buf, norm = model.demo_buffer, model._vec_normalize_env
-    if norm is not None and norm.norm_obs:
-        for key, rms in (norm.obs_rms.items() if isinstance(norm.obs_rms, dict) else [(None, norm.obs_rms)]):
-            data = buf.observations[key] if key is not None else buf.observations
-            rms.update(data[:buf.pos].reshape(buf.pos, -1))
-    model.policy.set_training_mode(True)
-    her_ratio, first_bc_loss = buf.her_ratio, None
-    for _ in tqdm(range(steps), desc="BC pretraining", disable=not progress, mininterval=5):
-        demo = buf.sample(model.batch_size, env=norm)
-        with th.no_grad():
-            next_q = th.cat(model.critic_target(demo.next_observations, model.actor_target(demo.next_observations)), dim=1).min(dim=1, keepdim=True)[0]
-            target_q = model.td_target(demo.rewards, demo.dones, next_q, model.gamma)
-        critic_loss = sum(F.mse_loss(q, target_q) for q in model.critic(demo.observations, demo.actions))
-        model.critic.optimizer.zero_grad()
-        critic_loss.backward()
-        model.critic.optimizer.step()
-        buf.her_ratio = 0.0  # clone each action for the goal it was recorded with
-        real = buf.sample(model.batch_size, env=norm)
-        buf.her_ratio = her_ratio
-        bc_loss = ((model.actor(real.observations) - real.actions) ** 2).sum(dim=1).mean()
-        model.actor.optimizer.zero_grad()
-        bc_loss.backward()
-        model.actor.optimizer.step()
-        polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
-        polyak_update(model.actor.parameters(), model.actor_target.parameters(), model.tau)
-        first_bc_loss = bc_loss.item() if first_bc_loss is None else first_bc_loss
-    print(f"BC pretraining: {steps} updates, BC loss {first_bc_loss:.4f} -> {bc_loss.item():.4f}, critic loss {critic_loss.item():.4f}")
 
 
 def demo_buffer(path: str, run: common.Run, venv, n_sampled_goal: int) -> HerReplayBuffer:
@@ -233,7 +231,7 @@ def main(argv=None):
             model.demo_buffer = demo_buffer(args.demos, run, venv, args.n_sampled_goal)
             model.demo_batch_size, model.bc_weight = args.demo_batch_size, args.bc_weight
             if args.bc_pretrain_steps and model.num_timesteps == 0:  # a fresh run, not a resumed one
-                pretrain_on_demos(model, args.bc_pretrain_steps, progress=not args.no_progress)
+                model.pretrain_on_demos(args.bc_pretrain_steps, progress=not args.no_progress)
                 run.write_start_row(model, venv)
 
     return common.train(run, build, lambda path, venv: DDPGDemo.load(path, env=venv, device="cpu"), after_build=attach_demos)
