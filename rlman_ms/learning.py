@@ -10,12 +10,16 @@ endoscope frame (uint8, H x W x 1). Every kind is one ManiSkill env (num_envs=1,
 numpy in and out and no batch dimension; parallelism on a CPU is several processes
 (make_vec_env, SB3's SubprocVecEnv with forkserver).
 
-Goals: achieved_goal = the task's achieved point (3, metres) followed by its success
-conditions (env.goal_conditions, 1 = met); desired_goal = the goal point followed by ones.
-compute_reward(achieved, desired) = 0 where the points lie within success_threshold and every
+Goals: achieved_goal = the task's achieved point (3, metres), then, for a task whose success
+needs a direction aligned (the kidney's base normal, env.goal_direction), the achieved unit
+vector (3), then its other success conditions (env.goal_conditions, 1 = met); desired_goal = the
+goal point, the goal direction, and ones. compute_reward(achieved, desired) = 0 where the points
+lie within success_threshold, the directions within GOAL_DIRECTION_TOLERANCE_DEG and every
 achieved condition is at least the desired one, else -1: on un-relabelled transitions this is
 the env's sparse reward exactly, and it reads nothing but its goal arguments, so HER's relabelled
 goals get the right reward. (The old rlman's PickRail reward read the live grasp state instead.)
+A direction is a goal part rather than a 0/1 condition so that HER relabels it too: a relabelled
+goal then says which way the base was turned, where a flag would only say "not parallel".
 """
 from __future__ import annotations
 
@@ -24,6 +28,8 @@ from typing import Optional
 import gymnasium as gym
 import numpy as np
 import torch
+
+from rlman_ms.utils.quat import angle_between_deg
 
 KINDS = ("state", "goal", "image")
 
@@ -122,6 +128,9 @@ class GoalEnvWrapper(_SingleEnv):
         self.distance_threshold = float(u.success_threshold)
         info = u.get_info()
         self.condition_names = tuple(u.goal_conditions(info))
+        tol = u.GOAL_DIRECTION_TOLERANCE_DEG
+        self.direction_tolerance_deg = None if tol is None else float(tol)
+        self.goal_dim = 3 + (3 if tol is not None else 0) + len(self.condition_names)
         obs = self._goal_obs(u.get_obs(info), info)
         box = lambda x: gym.spaces.Box(-np.inf, np.inf, x.shape, dtype=np.float32)
         self.observation_space = gym.spaces.Dict({k: box(v) for k, v in obs.items()})
@@ -131,8 +140,13 @@ class GoalEnvWrapper(_SingleEnv):
         u = self.env.unwrapped
         conditions = u.goal_conditions(info)
         flags = [c.to(torch.float32)[:, None] for c in conditions.values()]
-        achieved = torch.cat([u.achieved_goal().to(torch.float32), *flags], dim=1)
-        desired = torch.cat([u.desired_goal().to(torch.float32), *[torch.ones_like(f) for f in flags]], dim=1)
+        achieved, desired = [u.achieved_goal().to(torch.float32)], [u.desired_goal().to(torch.float32)]
+        if self.direction_tolerance_deg is not None:
+            achieved_dir, desired_dir = u.goal_direction()
+            achieved.append(achieved_dir.to(torch.float32))
+            desired.append(desired_dir.to(torch.float32))
+        achieved = torch.cat([*achieved, *flags], dim=1)
+        desired = torch.cat([*desired, *[torch.ones_like(f) for f in flags]], dim=1)
         return achieved[0].cpu().numpy(), desired[0].cpu().numpy()
 
     def _goal_obs(self, raw_obs: dict, info: dict) -> dict:
@@ -173,14 +187,19 @@ class GoalEnvWrapper(_SingleEnv):
         dims, reads nothing but the goals."""
         achieved = torch.as_tensor(np.asarray(achieved_goal, dtype=np.float32))
         desired = torch.as_tensor(np.asarray(desired_goal, dtype=np.float32))
-        if achieved.shape != desired.shape or achieved.shape[-1] != 3 + len(self.condition_names):
-            raise ValueError(f"goals must both have shape (..., {3 + len(self.condition_names)}); "
+        if achieved.shape != desired.shape or achieved.shape[-1] != self.goal_dim:
+            raise ValueError(f"goals must both have shape (..., {self.goal_dim}); "
                              f"got {tuple(achieved.shape)} and {tuple(desired.shape)}")
-        # The same float32 operation as the tasks' evaluate(): ||goal - achieved||.
+        # The same float32 operations as the tasks' evaluate(): ||goal - achieved||, the angle.
         dist = torch.linalg.norm(desired[..., :3] - achieved[..., :3], dim=-1)
         ok = dist < self.distance_threshold
+        flags_from = 3
+        if self.direction_tolerance_deg is not None:
+            angle = angle_between_deg(achieved[..., 3:6], desired[..., 3:6])
+            ok = ok & (angle <= self.direction_tolerance_deg)
+            flags_from = 6
         if self.condition_names:
-            ok = ok & (achieved[..., 3:] >= desired[..., 3:]).all(dim=-1)
+            ok = ok & (achieved[..., flags_from:] >= desired[..., flags_from:]).all(dim=-1)
         return ok.to(torch.float32).numpy() - 1.0
 
     def goal_distance(self, achieved_goal, desired_goal) -> np.ndarray:

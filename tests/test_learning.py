@@ -64,6 +64,35 @@ def test_conditions_gate_the_reward():
     assert env.compute_reward(at_site, obs["desired_goal"]) == 0
 
 
+def test_kidney_goal_carries_the_base_normal():
+    """The kidney's success needs the base normal within 10 deg of the surface normal: the goals
+    carry both normals (so HER relabels the turn), the observation does not restate the goal's."""
+    env = make_env("RlmanRetrieveRailKidney-v1", "goal", seed=0)
+    obs, _ = env.reset(seed=2)
+    u = env.unwrapped
+    assert env.goal_dim == 7 and env.condition_names == ("base_on_surface",)
+    desired = obs["desired_goal"]
+    site_p, site_n = (t[0].numpy() for t in u.target_site)
+    assert np.allclose(desired[:3], site_p) and np.allclose(desired[3:6], site_n) and desired[6] == 1
+    assert np.allclose(obs["achieved_goal"][3:6], [0, 0, 1], atol=1e-3)  # the rail lies flat at the start
+    assert not any(np.allclose(obs["observation"][i:i + 3], site_n) for i in range(len(obs["observation"]) - 2))
+    # the base on the site and the surface: success exactly when the normal is within 10 deg
+    perp = np.cross(site_n, [1.0, 0.0, 0.0])
+    perp /= np.linalg.norm(perp)
+    for deg, reward in ((0.0, 0.0), (9.5, 0.0), (10.5, -1.0), (90.0, -1.0)):
+        a = np.radians(deg)
+        achieved = desired.copy()
+        achieved[3:6] = np.cos(a) * site_n + np.sin(a) * perp
+        assert env.compute_reward(achieved, desired) == reward, deg
+    # a relabelled goal with a turned normal is met by a base turned that way, not by a flat one
+    turned = desired.copy()
+    turned[3:6] = perp
+    flat = desired.copy()
+    flat[3:6] = [0.0, 0.0, 1.0]
+    assert env.compute_reward(turned, turned) == 0 and env.compute_reward(flat, turned) == -1
+    env.close()
+
+
 def test_state_and_image_kinds_and_errors():
     env = make_env("RlmanReachRail-v1", "state", seed=1)
     obs, _ = env.reset(seed=1)

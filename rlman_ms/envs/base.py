@@ -2,7 +2,7 @@
 volumes, the normalised state, the paper's sparse reward and input checking."""
 from __future__ import annotations
 
-from typing import Any, Sequence, Union
+from typing import Any, Optional, Sequence, Union
 
 import gymnasium as gym
 import numpy as np
@@ -193,6 +193,17 @@ class RlmanBaseEnv(BaseEnv):
         goal-conditioned wrapper appends them to the achieved goal (1 = met) so that its
         compute_reward needs nothing but the goals."""
         return {}
+
+    GOAL_DIRECTION_TOLERANCE_DEG: Optional[float] = None
+    """Tasks whose success also needs a direction within this angle of a goal direction (the
+    kidney's base normal on the surface normal) set it and define goal_direction."""
+
+    def goal_direction(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(achieved, desired): (B, 3) unit vectors that success needs within
+        GOAL_DIRECTION_TOLERANCE_DEG of each other (angle_between_deg, exactly as evaluate()
+        judges it). The goal-conditioned wrapper puts them in the goals after the points, so HER
+        relabels the direction too instead of seeing only a 0/1 flag."""
+        raise NotImplementedError(f"{type(self).__name__} has no goal direction")
 
     def achieved_goal(self) -> torch.Tensor:
         """(B, 3) the point the task brings to its goal (here the tool tip)."""

@@ -18,7 +18,7 @@ from rlman_ms import randomization as rnd
 from rlman_ms.assets import asset_dir
 from rlman_ms.envs.rail_base import RlmanRailGraspEnv
 from rlman_ms.robot import kinematics as kin
-from rlman_ms.utils.quat import quat_conj, quat_rotate, quat_to_matrix, quat_z_axis
+from rlman_ms.utils.quat import angle_between_deg, quat_conj, quat_rotate, quat_to_matrix, quat_z_axis
 
 NORMAL_TOLERANCE_DEG = 10.0
 """Suction holds when the base normal is within 10 degrees of the surface normal."""
@@ -91,8 +91,9 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
     from the base centre) the rail cannot be laid on a tilted kidney within the wrist's limits."""
     DEFAULT_RANDOMIZATION = ("target", "kidney_pose")
     DENSE_REWARD_SCALE = 6.0
-    # target_normal stays in the observation: the base_parallel condition is judged against it.
-    GOAL_OBS_KEYS = ("target_pos", "base_to_target")
+    # target_normal is the desired goal direction: left out of the goal observation too.
+    GOAL_OBS_KEYS = ("target_pos", "target_normal", "base_to_target")
+    GOAL_DIRECTION_TOLERANCE_DEG = NORMAL_TOLERANCE_DEG
 
     def __init__(self, *args, randomization=None, control_mode: str = "pd_ee_delta_pose", **kwargs):
         if isinstance(randomization, str) and randomization in rnd.PRESETS and "target" in rnd.PRESETS[randomization]:
@@ -263,17 +264,19 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
     def achieved_goal(self) -> torch.Tensor:
         return self.rail.pose.p  # the centre of the rail's suction base
 
+    def goal_direction(self) -> tuple[torch.Tensor, torch.Tensor]:
+        return quat_z_axis(self.rail.pose.q), self.target_site[1]  # base normal, surface normal
+
     def goal_conditions(self, info: dict) -> dict:
-        return dict(base_parallel=info["base_normal_error_deg"] <= NORMAL_TOLERANCE_DEG,
-                    base_on_surface=info["base_height_above_surface"].abs() <= CONTACT_TOLERANCE)
+        # base parallel to the surface is the goal direction (goal_direction), not a flag
+        return dict(base_on_surface=info["base_height_above_surface"].abs() <= CONTACT_TOLERANCE)
 
     def evaluate(self):
-        site_p, site_n = self.target_site
-        rail = self.rail.pose
-        base = rail.p  # the rail frame's origin is the centre of its suction face
-        base_up = quat_z_axis(rail.q)  # the base faces -z: parallel to the surface when up = n
+        site_p = self.goal_pos
+        base = self.achieved_goal()  # the rail frame's origin is the centre of its suction face
+        base_up, site_n = self.goal_direction()  # the base faces -z: parallel to the surface when up = n
         base_to_site = torch.linalg.norm(site_p - base, dim=1)
-        normal_err = torch.rad2deg(torch.arccos((base_up * site_n).sum(-1).clamp(-1.0, 1.0)))
+        normal_err = angle_between_deg(base_up, site_n)
         height = ((base - site_p) * site_n).sum(-1)
         grasp_site = self.grasp_site_pos
         tool_to_site = torch.linalg.norm(grasp_site - self.agent.tcp_pos, dim=1)

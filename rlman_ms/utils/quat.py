@@ -40,3 +40,11 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
     ], dim=-1).reshape(*q.shape[:-1], 3, 3)
+
+
+def angle_between_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Angle in degrees between unit vectors a and b (..., 3). The dot product is written out
+    term by term so that it rounds the same for any batch shape: the tasks' evaluate() and the
+    goal wrapper's compute_reward (rlman_ms.learning) must agree bit for bit."""
+    dot = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+    return torch.rad2deg(torch.arccos(dot.clamp(-1.0, 1.0)))
