@@ -37,6 +37,9 @@ class DDPGDemo(TD3):
     demo_buffer = None
     demo_batch_size = 128
     bc_weight = 1.0
+    q_filter = True
+    """False: clone every demo sample. Where the critic overrates the actor's own actions (the
+    kidney: it kept 1-2 % of the demo samples, so BC was off) the filter silences the demos."""
     action_l2 = 1.0
     random_eps = 0.3
 
@@ -58,6 +61,14 @@ class DDPGDemo(TD3):
         a terminal transition is an absorbing failure, worth the minimum whatever the goal."""
         q_min = -1.0 / (1.0 - gamma)
         return th.where(dones > 0, th.full_like(rewards, q_min), rewards + gamma * next_q).clamp(q_min, 0.0)
+
+    @staticmethod
+    def bc_weights(q_demo, q_pi, q_filter: bool = True):
+        """(weight, passed) per demo sample of the BC loss: passed = 1 where the critic rates the
+        demo action above the policy's (Nair et al.'s Q-filter); weight = passed, or 1 for every
+        sample without the filter."""
+        passed = (q_demo > q_pi).float()
+        return (passed if q_filter else th.ones_like(passed)), passed
 
     def _critic_step(self, obs, next_obs, actions, rewards, dones) -> float:
         """One critic update towards the clipped TD target of the target networks; its loss."""
@@ -131,11 +142,12 @@ class DDPGDemo(TD3):
                 if n_demo:
                     with th.no_grad():
                         demo_obs = {k: v[-n_demo:] for k, v in obs.items()}
-                        q_filter = (self.critic.q1_forward(demo_obs, actions[-n_demo:]) > q_pi[-n_demo:]).float()
-                    bc_loss = (((pi[-n_demo:] - actions[-n_demo:]) ** 2).sum(dim=1, keepdim=True) * q_filter).mean()
+                        weight, passed = self.bc_weights(self.critic.q1_forward(demo_obs, actions[-n_demo:]),
+                                                         q_pi[-n_demo:], self.q_filter)
+                    bc_loss = (((pi[-n_demo:] - actions[-n_demo:]) ** 2).sum(dim=1, keepdim=True) * weight).mean()
                     actor_loss = actor_loss + self.bc_weight * bc_loss
                     bc_losses.append(bc_loss.item())
-                    kept.append(q_filter.mean().item())
+                    kept.append(passed.mean().item())  # the filter's verdict, logged with or without it
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()
@@ -147,7 +159,7 @@ class DDPGDemo(TD3):
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         if bc_losses:
             self.logger.record("train/bc_loss", np.mean(bc_losses))
-            self.logger.record("train/q_filter_kept", np.mean(kept))
+            self.logger.record("train/q_filter_pass", np.mean(kept))
 
 
 def demo_buffer(path: str, run: common.Run, venv, n_sampled_goal: int) -> HerReplayBuffer:
@@ -184,6 +196,8 @@ def main(argv=None):
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--demo-batch-size", type=int, default=128)
     p.add_argument("--bc-weight", type=float, default=1.0, help="weight of the Q-filtered BC loss (with --demos)")
+    p.add_argument("--no-q-filter", action="store_true",
+                   help="with --demos: clone every demo sample, not only those the critic rates above the policy's action")
     p.add_argument("--gamma", type=float, default=0.98)
     p.add_argument("--action-l2", type=float, default=1.0, help="L2 penalty on the actor's actions")
     p.add_argument("--random-eps", type=float, default=0.3, help="share of uniformly random exploration actions")
@@ -206,6 +220,8 @@ def main(argv=None):
         raise SystemExit("--demo-reset-prob needs --demos")
     if args.bc_pretrain_steps and not args.demos:
         raise SystemExit("--bc-pretrain-steps needs --demos")
+    if args.no_q_filter and not args.demos:
+        raise SystemExit("--no-q-filter needs --demos")
     from rlman_ms.learning import DemoStateResets
 
     reset_wrap = (lambda env: DemoStateResets(env, args.demos, args.demo_reset_prob)) if args.demo_reset_prob else None
@@ -230,6 +246,7 @@ def main(argv=None):
         if args.demos:
             model.demo_buffer = demo_buffer(args.demos, run, venv, args.n_sampled_goal)
             model.demo_batch_size, model.bc_weight = args.demo_batch_size, args.bc_weight
+            model.q_filter = not args.no_q_filter
             if args.bc_pretrain_steps and model.num_timesteps == 0:  # a fresh run, not a resumed one
                 model.pretrain_on_demos(args.bc_pretrain_steps, progress=not args.no_progress)
                 run.write_start_row(model, venv)

@@ -179,6 +179,8 @@ def test_bad_flags_are_refused(tmp_path):
     proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--demos", tmp_path / "missing.h5", "--total-steps", 200,
                       "--out", tmp_path / "bad", *TINY, check=False)
     assert proc.returncode != 0 and "demonstration file not found" in proc.stderr
+    proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--no-q-filter", "--out", tmp_path / "bad2", *TINY, check=False)
+    assert proc.returncode != 0 and "--no-q-filter needs --demos" in proc.stderr
 
 
 def test_sweep_generates_demos_matched_to_the_preset_and_training_volume(tmp_path):
@@ -243,3 +245,14 @@ def test_ddpg_values_a_fail_as_an_absorbing_failure():
     next_q = torch.tensor([[-10.0], [-3.0], [5.0], [-80.0]])
     target = DDPGDemo.td_target(r, done, next_q, 0.98)
     assert torch.allclose(target, torch.tensor([[-10.8], [-50.0], [0.0], [-50.0]]))  # clipped to [-50, 0]
+
+
+def test_q_filter_gates_the_bc_loss_unless_turned_off():
+    import torch
+    from ddpg_her import DDPGDemo
+
+    q_demo, q_pi = torch.tensor([[-5.0], [-9.0], [-2.0]]), torch.tensor([[-6.0], [-4.0], [-2.0]])
+    weight, passed = DDPGDemo.bc_weights(q_demo, q_pi)
+    assert weight.flatten().tolist() == [1.0, 0.0, 0.0] and torch.equal(weight, passed)  # clone only where demo > policy
+    weight, passed = DDPGDemo.bc_weights(q_demo, q_pi, q_filter=False)  # --no-q-filter
+    assert weight.flatten().tolist() == [1.0, 1.0, 1.0] and passed.flatten().tolist() == [1.0, 0.0, 0.0]
