@@ -195,7 +195,7 @@ def main(argv=None):
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--demo-batch-size", type=int, default=128)
-    p.add_argument("--bc-weight", type=float, default=1.0, help="weight of the Q-filtered BC loss (with --demos)")
+    p.add_argument("--bc-weight", type=float, default=1.0, help="weight of the BC loss against -Q (with --demos; Q-filtered unless --no-q-filter)")
     p.add_argument("--no-q-filter", action="store_true",
                    help="with --demos: clone every demo sample, not only those the critic rates above the policy's action")
     p.add_argument("--gamma", type=float, default=0.98)
