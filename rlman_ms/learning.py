@@ -130,7 +130,8 @@ class GoalEnvWrapper(_SingleEnv):
         self.condition_names = tuple(u.goal_conditions(info))
         tol = u.GOAL_DIRECTION_TOLERANCE_DEG
         self.direction_tolerance_deg = None if tol is None else float(tol)
-        self.goal_dim = 3 + (3 if tol is not None else 0) + len(self.condition_names)
+        self._flags_from = 3 if tol is None else 6  # goals: point (3), direction (3) if any, flags
+        self.goal_dim = self._flags_from + len(self.condition_names)
         obs = self._goal_obs(u.get_obs(info), info)
         box = lambda x: gym.spaces.Box(-np.inf, np.inf, x.shape, dtype=np.float32)
         self.observation_space = gym.spaces.Dict({k: box(v) for k, v in obs.items()})
@@ -193,13 +194,11 @@ class GoalEnvWrapper(_SingleEnv):
         # The same float32 operations as the tasks' evaluate(): ||goal - achieved||, the angle.
         dist = torch.linalg.norm(desired[..., :3] - achieved[..., :3], dim=-1)
         ok = dist < self.distance_threshold
-        flags_from = 3
         if self.direction_tolerance_deg is not None:
-            angle = angle_between_deg(achieved[..., 3:6], desired[..., 3:6])
-            ok = ok & (angle <= self.direction_tolerance_deg)
-            flags_from = 6
+            ok = ok & (angle_between_deg(achieved[..., 3:6], desired[..., 3:6]) <= self.direction_tolerance_deg)
         if self.condition_names:
-            ok = ok & (achieved[..., flags_from:] >= desired[..., flags_from:]).all(dim=-1)
+            f = self._flags_from
+            ok = ok & (achieved[..., f:] >= desired[..., f:]).all(dim=-1)
         return ok.to(torch.float32).numpy() - 1.0
 
     def goal_distance(self, achieved_goal, desired_goal) -> np.ndarray:

@@ -264,19 +264,24 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
     def achieved_goal(self) -> torch.Tensor:
         return self.rail.pose.p  # the centre of the rail's suction base
 
+    @property
+    def base_normal(self) -> torch.Tensor:
+        """(B, 3) the rail's base normal: the base faces -z, so it is parallel to the surface
+        when this equals the surface normal."""
+        return quat_z_axis(self.rail.pose.q)
+
     def goal_direction(self) -> tuple[torch.Tensor, torch.Tensor]:
-        return quat_z_axis(self.rail.pose.q), self.target_site[1]  # base normal, surface normal
+        return self.base_normal, self.target_site[1]
 
     def goal_conditions(self, info: dict) -> dict:
         # base parallel to the surface is the goal direction (goal_direction), not a flag
         return dict(base_on_surface=info["base_height_above_surface"].abs() <= CONTACT_TOLERANCE)
 
     def evaluate(self):
-        site_p = self.goal_pos
+        site_p, site_n = self.target_site  # once per step: goal_pos and goal_direction derive from it
         base = self.achieved_goal()  # the rail frame's origin is the centre of its suction face
-        base_up, site_n = self.goal_direction()  # the base faces -z: parallel to the surface when up = n
         base_to_site = torch.linalg.norm(site_p - base, dim=1)
-        normal_err = angle_between_deg(base_up, site_n)
+        normal_err = angle_between_deg(self.base_normal, site_n)
         height = ((base - site_p) * site_n).sum(-1)
         grasp_site = self.grasp_site_pos
         tool_to_site = torch.linalg.norm(grasp_site - self.agent.tcp_pos, dim=1)
