@@ -432,6 +432,7 @@ ALGOS = {
     "ddpg_her_demos": ("ddpg_her.py", "goal", "DDPGDemo", True),
     "td3_her": ("ddpg_her.py", "goal", "DDPGDemo", True),
     "td3_her_demos": ("ddpg_her.py", "goal", "DDPGDemo", True),
+    "dagger": ("dagger.py", "goal", "DAgger", True),  # imitation with the scripted expert as labeller
     "dqn_image": ("dqn_image.py", "image", "DQN", False),
     "ppo_image": ("ppo_image.py", "image", "PPO", False),  # ppo.py --obs-mode image
 }
@@ -443,6 +444,9 @@ def algo_class(name: str):
     if name == "DDPGDemo":
         from ddpg_her import DDPGDemo
         return DDPGDemo
+    if name == "DAgger":
+        from dagger import DAgger
+        return DAgger
     return getattr(sb3, name)
 
 

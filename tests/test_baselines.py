@@ -256,3 +256,45 @@ def test_q_filter_gates_the_bc_loss_unless_turned_off():
     assert weight.flatten().tolist() == [1.0, 0.0, 0.0] and torch.equal(weight, passed)  # clone only where demo > policy
     weight, passed = DDPGDemo.bc_weights(q_demo, q_pi, q_filter=False)  # --no-q-filter
     assert weight.flatten().tolist() == [1.0, 1.0, 1.0] and passed.flatten().tolist() == [1.0, 0.0, 0.0]
+
+
+def test_dagger_executes_the_expert_then_the_policy_and_stores_the_expert_labels(tmp_path, monkeypatch):
+    """dagger.py: in the first epoch (beta = 1) the expert drives; with --beta-decay 0 the policy
+    drives from the second on; every stored action is the expert's label at that state, which
+    differs from what the (barely trained) policy executed there."""
+    import dagger
+
+    steps = []  # (executed action, stored action, expert label, policy action) per env step
+    sample, expert_action = dagger.DAgger._sample_action, dagger.DAgger.expert_action
+
+    def record_label(self):
+        self._label = expert_action(self)
+        return self._label
+
+    def record_sample(self, *a, **kw):
+        action, stored = sample(self, *a, **kw)
+        policy, _ = self.predict(self._last_obs, deterministic=True)
+        steps.append((action.copy(), stored.copy(), self._label.copy(), policy))
+        return action, stored
+
+    monkeypatch.setattr(dagger.DAgger, "expert_action", record_label)
+    monkeypatch.setattr(dagger.DAgger, "_sample_action", record_sample)
+    out = tmp_path / "dagger"
+    dagger.main(["--env-id", "RlmanReachRail-v1", "--total-steps", "300", "--learning-starts", "100", "--beta-decay", "0",
+                 "--out", str(out), *TINY])
+    check_outputs(out, 300)
+    assert len(steps) == 300
+    executed, stored, label, policy = (np.concatenate(x) for x in zip(*steps))
+    np.testing.assert_allclose(stored, label, atol=1e-6)  # the action space is [-1, 1]: scaling only rounds
+    np.testing.assert_array_equal(executed[:100], label[:100])  # epoch 0: the expert's episode
+    np.testing.assert_array_equal(executed[100:], policy[100:])  # beta = 0 afterwards: the policy's
+    assert np.abs(executed[100:] - label[100:]).max() > 0.1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["algo"] == "dagger"
+
+
+def test_dagger_bad_flags_are_refused(tmp_path):
+    for flags, message in ((["--demos", tmp_path / "x.h5"], "not from --demos"), (["--num-envs", 2], "--num-envs 1"),
+                           (["--beta-decay", 1.5], "--beta-decay must lie in [0, 1]")):
+        proc = run_script("dagger.py", "--env-id", "RlmanReachRail-v1", "--out", tmp_path / "bad", *flags, *TINY, check=False)
+        assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-500:]
