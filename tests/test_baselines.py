@@ -100,9 +100,10 @@ def test_image_dqn_and_ppo(tmp_path):
     check_outputs(tmp_path / "ppo_img", 200)
 
 
-def test_resume_after_kill(tmp_path):
+@pytest.mark.parametrize("script", ["ddpg_her.py", "dagger.py"])
+def test_resume_after_kill(tmp_path, script):
     out = tmp_path / "killed"
-    cmd = [sys.executable, str(BASELINES / "ddpg_her.py"), "--env-id", "RlmanReachTarget-v1", "--total-steps", "800",
+    cmd = [sys.executable, str(BASELINES / script), "--env-id", "RlmanReachTarget-v1", "--total-steps", "800",
            "--learning-starts", "100", "--out", str(out), *TINY]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
