@@ -56,6 +56,8 @@ class DAgger(TD3):
 
     def expert_action(self) -> np.ndarray:
         """The expert's action at the env's current state (the state of self._last_obs), (1, A)."""
+        if self.expert is None:
+            raise RuntimeError("DAgger trains with its labeller: set model.expert = rlman_ms.experts.make_expert(env_id)")
         env = inner_env(self.env)
         return self.expert(env).detach().cpu().numpy().astype(np.float32).reshape(1, -1)
 

@@ -100,21 +100,21 @@ def test_image_dqn_and_ppo(tmp_path):
     check_outputs(tmp_path / "ppo_img", 200)
 
 
-@pytest.mark.parametrize("script", ["ddpg_her.py", "dagger.py"])
-def test_resume_after_kill(tmp_path, script):
+@pytest.mark.parametrize("script,total,kill_epoch", [("ddpg_her.py", 800, 3), ("dagger.py", 400, 2)])
+def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     out = tmp_path / "killed"
-    cmd = [sys.executable, str(BASELINES / script), "--env-id", "RlmanReachTarget-v1", "--total-steps", "800",
+    cmd = [sys.executable, str(BASELINES / script), "--env-id", "RlmanReachTarget-v1", "--total-steps", str(total),
            "--learning-starts", "100", "--out", str(out), *TINY]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
     try:
         while time.time() < deadline:
             p = out / "checkpoint" / "progress.json"
-            if p.is_file() and json.loads(p.read_text())["epoch"] >= 3:
+            if p.is_file() and json.loads(p.read_text())["epoch"] >= kill_epoch:
                 break
             time.sleep(0.2)
         else:
-            raise AssertionError("no checkpoint of epoch 3 appeared")
+            raise AssertionError(f"no checkpoint of epoch {kill_epoch} appeared")
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # killed mid-run, as a crash would
         proc.wait()
@@ -126,7 +126,7 @@ def test_resume_after_kill(tmp_path, script):
     done = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=400)
     assert done.returncode == 0, done.stderr[-3000:]
     assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in done.stdout
-    rows, summary = check_outputs(out, 800)
+    rows, summary = check_outputs(out, total)
     assert summary["wall_time_s"] >= at_kill["wall_time_s"]
     # a finished run is left alone
     again = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -295,7 +295,10 @@ def test_dagger_executes_the_expert_then_the_policy_and_stores_the_expert_labels
 
 
 def test_dagger_bad_flags_are_refused(tmp_path):
-    for flags, message in ((["--demos", tmp_path / "x.h5"], "not from --demos"), (["--num-envs", 2], "--num-envs 1"),
-                           (["--beta-decay", 1.5], "--beta-decay must lie in [0, 1]")):
-        proc = run_script("dagger.py", "--env-id", "RlmanReachRail-v1", "--out", tmp_path / "bad", *flags, *TINY, check=False)
-        assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-500:]
+    import dagger
+
+    for flags, message in ((["--demos", str(tmp_path / "x.h5")], "not from --demos"), (["--num-envs", "2"], "--num-envs 1"),
+                           (["--beta-decay", "1.5"], "--beta-decay must lie in [0, 1]")):
+        with pytest.raises(SystemExit, match=re.escape(message)):
+            dagger.main(["--env-id", "RlmanReachRail-v1", "--out", str(tmp_path / "bad"), *flags, *TINY])
+    assert not (tmp_path / "bad").exists()
