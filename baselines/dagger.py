@@ -57,7 +57,7 @@ class DAgger(TD3):
     def expert_action(self) -> np.ndarray:
         """The expert's action at the env's current state (the state of self._last_obs), (1, A)."""
         if self.expert is None:
-            raise RuntimeError("DAgger trains with its labeller: set model.expert = rlman_ms.experts.make_expert(env_id)")
+            raise RuntimeError("DAgger trains with its labeller: set model.expert = rlman_ms.experts.make_expert(env_id, labeller=True)")
         env = inner_env(self.env)
         return self.expert(env).detach().cpu().numpy().astype(np.float32).reshape(1, -1)
 
@@ -107,7 +107,7 @@ def main(argv=None):
         raise SystemExit(f"--beta-decay must lie in [0, 1], got {args.beta_decay}")
     from rlman_ms.experts import make_expert
 
-    expert = make_expert(args.env_id)
+    expert = make_expert(args.env_id, labeller=True)  # the variant fit for labelling a learner, where one exists
     run = common.Run(args, "goal", off_policy=True)
 
     def build(venv):

@@ -158,8 +158,33 @@ class KidneyExpert(Expert):
 
     control_mode = "pd_ee_delta_pose"
 
-    def __init__(self):
+    def __init__(self, descend_within_deg: float = 2.0, descend_within_m: float = 0.0015, funnel_m: float | None = None):
+        # Gates for leaving the pre-place point: base normal within descend_within_deg of the
+        # surface normal and base within descend_within_m of the point, or of the normal line on
+        # the way down. The defaults are tight, for clean demos; `labeller()` loosens them.
+        # funnel_m: within funnel_m of the normal line, below the standoff, aim at a height over
+        # the site that rises from 0 (descend_within_m off the line) to the standoff (funnel_m
+        # off), instead of back up to the pre-place point the moment descend_within_m is passed.
+        from rlman_ms import geometry as geo
+        from rlman_ms.envs.retrieve_rail_kidney import NORMAL_TOLERANCE_DEG
+
+        if not 0.0 < descend_within_deg < NORMAL_TOLERANCE_DEG:
+            raise ValueError(f"descend_within_deg must lie in (0, {NORMAL_TOLERANCE_DEG}) (the success tolerance), got {descend_within_deg}")
+        if not 0.0 < descend_within_m < geo.SUCCESS_THRESHOLD:
+            raise ValueError(f"descend_within_m must lie in (0, {geo.SUCCESS_THRESHOLD}) (the success radius), got {descend_within_m}")
+        if funnel_m is not None and not descend_within_m < funnel_m <= self.standoff:
+            raise ValueError(f"funnel_m must lie in (descend_within_m, standoff] = ({descend_within_m}, {self.standoff}], got {funnel_m}")
+        self.descend_within_deg, self.descend_within_m, self.funnel_m = descend_within_deg, descend_within_m, funnel_m
         self.pick = PickPlaceExpert(carry=False)
+
+    @classmethod
+    def labeller(cls) -> "KidneyExpert":
+        """The expert as a DAgger labeller. A learner's base wanders off the normal line near the
+        site; the demo expert labels a state 1.5 mm off the line "back up to the standoff" (12 mm),
+        one 1 mm off "down onto the site", and the learner, regressing onto both, hovers between
+        them. Here the gates are looser but inside the success tolerance (6 deg, 2.5 mm against
+        10 deg, 3 mm) and a 6 mm funnel joins the two labels continuously."""
+        return cls(descend_within_deg=6.0, descend_within_m=0.0025, funnel_m=0.006)
 
     def act(self, env) -> torch.Tensor:
         from rlman_ms.utils.quat import quat_to_matrix, quat_z_axis
@@ -178,12 +203,14 @@ class KidneyExpert(Expert):
         angle = torch.arccos((up * target_n).sum(-1, keepdim=True).clamp(-1.0, 1.0))  # normal error
         base = rail.p
         pre = target_p + target_n * self.standoff
-        aligned = angle[:, 0] < math.radians(2.0)
-        at_pre = torch.linalg.norm(base - pre, dim=1) < 0.0015
+        aligned = angle[:, 0] < math.radians(self.descend_within_deg)
+        at_pre = torch.linalg.norm(base - pre, dim=1) < self.descend_within_m
         place = target_p + target_n * 0.0005
         cross_z = u.kidney_top + self.clearance
         via = PickPlaceExpert._via(base, pre, cross_z, 0.003)
-        goal = torch.where((aligned & at_pre)[:, None] | self._on_final(u, base, target_p, target_n)[:, None], place, via)
+        goal = torch.where((aligned & at_pre)[:, None] | self._on_final(base, target_p, target_n)[:, None], place, via)
+        if self.funnel_m is not None:
+            goal = torch.where(self._in_funnel(base, target_p, target_n)[:, None], self._funnel_goal(base, target_p, target_n), goal)
         # The tool turns about the tcp, which carries the base around it: compensate.
         rot_step = _capped_turn(rotvec)
         swing = _rotate_vec(rot_step, base - tcp) - (base - tcp)
@@ -202,13 +229,26 @@ class KidneyExpert(Expert):
         scale = (self.max_joint_step / dq.clamp_min(1e-9)).clamp(max=1.0)[:, None]
         return torch.cat([action[:, :6] * scale, action[:, 6:]], dim=1)
 
-    @staticmethod
-    def _on_final(u, base, target_p, target_n):
+    def _on_final(self, base, target_p, target_n):
         """Already on the final approach: within the standoff, along the normal."""
+        along, across = self._along_across(base, target_p, target_n)
+        return (along < self.standoff + 0.001) & (across < self.descend_within_m)
+
+    def _along_across(self, base, target_p, target_n):
+        """The base's height over the site along the normal and its distance from the normal line."""
         rel = base - target_p
         along = (rel * target_n).sum(-1)
-        across = torch.linalg.norm(rel - along[:, None] * target_n, dim=1)
-        return (along < KidneyExpert.standoff + 0.001) & (across < 0.0015)
+        return along, torch.linalg.norm(rel - along[:, None] * target_n, dim=1)
+
+    def _in_funnel(self, base, target_p, target_n):
+        along, across = self._along_across(base, target_p, target_n)
+        return (along < self.standoff + 0.001) & (along > -0.005) & (across < self.funnel_m)
+
+    def _funnel_goal(self, base, target_p, target_n):
+        """On the normal line, at a height that grows with the distance from the line."""
+        _, across = self._along_across(base, target_p, target_n)
+        share = ((across - self.descend_within_m) / (self.funnel_m - self.descend_within_m)).clamp(0.0, 1.0)
+        return target_p + target_n * (0.0005 + share * (self.standoff - 0.0005))[:, None]
 
     def _pick_action(self, env):
         """PickPlaceExpert's approach-and-close step as a 7-D pose action, turning the tool
@@ -282,7 +322,16 @@ EXPERTS = {
 }
 
 
-def make_expert(env_id: str):
+LABELLERS = {"RlmanRetrieveRailKidney-v1": KidneyExpert.labeller}
+"""Variants of an expert for labelling a learner's states (DAgger); the other tasks' experts
+label as they are."""
+
+
+def make_expert(env_id: str, labeller: bool = False):
+    """The scripted expert of env_id (the one the shipped demos come from); labeller=True gives
+    its variant for labelling a learner's states, where it has one."""
     if env_id not in EXPERTS:
         raise ValueError(f"no scripted expert for {env_id!r}; experts exist for {sorted(EXPERTS)}")
+    if labeller and env_id in LABELLERS:
+        return LABELLERS[env_id]()
     return EXPERTS[env_id]()

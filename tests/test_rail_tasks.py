@@ -271,3 +271,48 @@ def test_kidney_success_needs_position_parallel_base_and_contact():
     tilt = torch.tensor([[np.cos(np.radians(7.5)), np.sin(np.radians(7.5)), 0.0, 0.0]])  # 15 deg
     info = place(torch.zeros(1, 3), tilt)
     assert info["base_normal_error_deg"].item() > 10 and not info["success"].item()
+
+
+def test_kidney_labeller_labels_a_base_beside_the_site_down_where_the_expert_labels_it_up():
+    """DAgger's labeller (make_expert(..., labeller=True)) against the demo expert: with the rail
+    placed and then pushed 2 mm along the surface (still inside the 3 mm success radius), the
+    demo expert's step lifts the base back to the 12 mm standoff, the labeller's does not, and
+    following the labeller places the rail again."""
+    from rlman_ms.experts import straight_step
+
+    env = make("RlmanRetrieveRailKidney-v1", grasp_mode="attach")
+    u = env.unwrapped
+    expert, labeller = make_expert(u.spec.id), make_expert(u.spec.id, labeller=True)
+    env.reset(seed=1)
+    for _ in range(100):
+        if env.step(labeller(env))[-1]["success"].item():
+            break
+    site_p, site_n = u.target_site
+    tangent = torch.linalg.cross(site_n, torch.tensor([[1.0, 0.0, 0.0]]), dim=-1)
+    tangent = tangent / torch.linalg.norm(tangent)
+    push = torch.cat([straight_step(tangent * 0.002, u.step_size), torch.zeros(1, 3), -torch.ones(1, 1)], dim=1)
+    info = env.step(push)[-1]
+    beside = torch.linalg.norm(u.rail.pose.p - site_p).item()
+    assert 0.0015 < beside < 0.003 and info["is_grasped"].item(), beside
+
+    def lift(action):  # the label's step along the surface normal, metres
+        return (action[:, :3] * u.step_size * site_n).sum().item()
+
+    assert lift(expert(env)) > 0.002  # back up towards the standoff
+    assert lift(labeller(env)) < 0.0005
+    for _ in range(10):
+        info = env.step(labeller(env))[-1]
+    assert info["success"].item()
+    env.close()
+
+
+def test_kidney_expert_gates_outside_the_success_tolerance_are_refused():
+    from rlman_ms.experts import KidneyExpert
+
+    with pytest.raises(ValueError, match="descend_within_deg"):
+        KidneyExpert(descend_within_deg=12.0)
+    with pytest.raises(ValueError, match="descend_within_m"):
+        KidneyExpert(descend_within_m=0.005)
+    with pytest.raises(ValueError, match="funnel_m"):
+        KidneyExpert(descend_within_m=0.002, funnel_m=0.001)
+    assert type(make_expert("RlmanPickRail-v1", labeller=True)) is type(make_expert("RlmanPickRail-v1"))
