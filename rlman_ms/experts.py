@@ -164,7 +164,9 @@ class KidneyExpert(Expert):
         # the way down. The defaults are tight, for clean demos; `labeller()` loosens them.
         # funnel_m: within funnel_m of the normal line, below the standoff, aim at a height over
         # the site that rises from 0 (descend_within_m off the line) to the standoff (funnel_m
-        # off), instead of back up to the pre-place point the moment descend_within_m is passed.
+        # off), instead of back up to the pre-place point the moment descend_within_m is passed;
+        # it rises with the normal error in the same way (0 at descend_within_deg, the standoff
+        # at twice that).
         from rlman_ms import geometry as geo
         from rlman_ms.envs.retrieve_rail_kidney import NORMAL_TOLERANCE_DEG
 
@@ -183,7 +185,8 @@ class KidneyExpert(Expert):
         site; the demo expert labels a state 1.5 mm off the line "back up to the standoff" (12 mm),
         one 1 mm off "down onto the site", and the learner, regressing onto both, hovers between
         them. Here the gates are looser but inside the success tolerance (6 deg, 2.5 mm against
-        10 deg, 3 mm) and a 6 mm funnel joins the two labels continuously."""
+        10 deg, 3 mm) and a 6 mm funnel joins the two labels continuously (it rises with the
+        normal error too, so the base is not pressed onto the surface tilted)."""
         return cls(descend_within_deg=6.0, descend_within_m=0.0025, funnel_m=0.006)
 
     def act(self, env) -> torch.Tensor:
@@ -210,7 +213,8 @@ class KidneyExpert(Expert):
         via = PickPlaceExpert._via(base, pre, cross_z, 0.003)
         goal = torch.where((aligned & at_pre)[:, None] | self._on_final(base, target_p, target_n)[:, None], place, via)
         if self.funnel_m is not None:
-            goal = torch.where(self._in_funnel(base, target_p, target_n)[:, None], self._funnel_goal(base, target_p, target_n), goal)
+            funnel = self._funnel_goal(base, target_p, target_n, torch.rad2deg(angle[:, 0]))
+            goal = torch.where(self._in_funnel(base, target_p, target_n)[:, None], funnel, goal)
         # The tool turns about the tcp, which carries the base around it: compensate.
         rot_step = _capped_turn(rotvec)
         swing = _rotate_vec(rot_step, base - tcp) - (base - tcp)
@@ -244,10 +248,14 @@ class KidneyExpert(Expert):
         along, across = self._along_across(base, target_p, target_n)
         return (along < self.standoff + 0.001) & (along > -0.005) & (across < self.funnel_m)
 
-    def _funnel_goal(self, base, target_p, target_n):
-        """On the normal line, at a height that grows with the distance from the line."""
+    def _funnel_goal(self, base, target_p, target_n, normal_err_deg):
+        """On the normal line, at a height that grows with the distance from the line and with
+        the normal error (full height at twice descend_within_deg: a base that meets the
+        surface tilted slides on it), so the base descends only as it lines up."""
         _, across = self._along_across(base, target_p, target_n)
-        share = ((across - self.descend_within_m) / (self.funnel_m - self.descend_within_m)).clamp(0.0, 1.0)
+        off_line = (across - self.descend_within_m) / (self.funnel_m - self.descend_within_m)
+        off_normal = (normal_err_deg - self.descend_within_deg) / self.descend_within_deg
+        share = torch.maximum(off_line, off_normal).clamp(0.0, 1.0)
         return target_p + target_n * (0.0005 + share * (self.standoff - 0.0005))[:, None]
 
     def _pick_action(self, env):
