@@ -214,7 +214,14 @@ class KidneyExpert(Expert):
         goal = torch.where((aligned & at_pre)[:, None] | self._on_final(base, target_p, target_n)[:, None], place, via)
         if self.funnel_m is not None:
             funnel = self._funnel_goal(base, target_p, target_n, torch.rad2deg(angle[:, 0]))
-            goal = torch.where(self._in_funnel(base, target_p, target_n)[:, None], funnel, goal)
+            in_funnel = self._in_funnel(base, target_p, target_n)
+            goal = torch.where(in_funnel[:, None], funnel, goal)
+            # Near the site only the normal matters (success and suction ignore the turn about
+            # it): a learner that arrives turned about the normal is labelled to tilt the base
+            # onto it, not to spin at full speed to the placement orientation.
+            tilt_axis = torch.linalg.cross(up, target_n, dim=-1)
+            tilt = tilt_axis / torch.linalg.norm(tilt_axis, dim=1, keepdim=True).clamp_min(1e-9) * angle
+            rotvec = torch.where(in_funnel[:, None], tilt, rotvec)
         # The tool turns about the tcp, which carries the base around it: compensate.
         rot_step = _capped_turn(rotvec)
         swing = _rotate_vec(rot_step, base - tcp) - (base - tcp)
