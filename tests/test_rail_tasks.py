@@ -306,6 +306,31 @@ def test_kidney_labeller_labels_a_base_beside_the_site_down_where_the_expert_lab
     env.close()
 
 
+def test_kidney_labeller_leaves_the_turn_about_the_normal_alone_near_the_site():
+    """Success and suction ignore the rail's turn about the surface normal: with the rail placed
+    and then turned 0.3 rad about the normal, the demo expert's label turns it back at full speed,
+    the labeller's does not (it only tilts the base normal onto the surface normal)."""
+    from rlman_ms.experts import _rotate_vec, _turn_action, straight_step
+
+    env = make("RlmanRetrieveRailKidney-v1", grasp_mode="attach")
+    u = env.unwrapped
+    expert, labeller = make_expert(u.spec.id), make_expert(u.spec.id, labeller=True)
+    env.reset(seed=1)
+    for _ in range(100):
+        if env.step(labeller(env))[-1]["success"].item():
+            break
+    site_n = u.target_site[1]
+    for _ in range(3):  # 0.1 rad a step about the normal, the tcp moved so that the base stays
+        turn = site_n * 0.1
+        lever = u.rail.pose.p - u.agent.tcp_pos
+        swing = _rotate_vec(turn, lever) - lever
+        info = env.step(torch.cat([straight_step(-swing, u.step_size), _turn_action(turn), -torch.ones(1, 1)], dim=1))[-1]
+    assert info["success"].item() and info["is_grasped"].item()
+    assert torch.linalg.norm(expert(env)[:, 3:6]).item() > 0.9
+    assert torch.linalg.norm(labeller(env)[:, 3:6]).item() < 0.3
+    env.close()
+
+
 def test_kidney_expert_gates_outside_the_success_tolerance_are_refused():
     from rlman_ms.experts import KidneyExpert
 
