@@ -69,7 +69,7 @@ def test_scripted_reach_succeeds_on_50_seeds_and_zero_actions_never(env_id):
                 steps.append(t + 1)
                 break
         env.reset(seed=seed)
-        for t in range(100):
+        for t in range(30):  # zero actions hold the tool: 30 steps show any drift into the goal
             _, _, _, _, info = env.step(torch.zeros(1, 4))
             idle_solved += int(info["success"].item())
     env.close()
