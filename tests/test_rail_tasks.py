@@ -273,6 +273,18 @@ def test_kidney_success_needs_position_parallel_base_and_contact():
     assert info["base_normal_error_deg"].item() > 10 and not info["success"].item()
 
 
+def _kidney_rail_placed_by_the_labeller():
+    """(env, demo expert, labeller): a kidney episode (attach grasp) run by the labeller until the
+    rail is placed."""
+    env = make("RlmanRetrieveRailKidney-v1", grasp_mode="attach")
+    expert, labeller = make_expert(env.unwrapped.spec.id), make_expert(env.unwrapped.spec.id, labeller=True)
+    env.reset(seed=1)
+    for _ in range(100):
+        if env.step(labeller(env))[-1]["success"].item():
+            break
+    return env, expert, labeller
+
+
 def test_kidney_labeller_labels_a_base_beside_the_site_down_where_the_expert_labels_it_up():
     """DAgger's labeller (make_expert(..., labeller=True)) against the demo expert: with the rail
     placed and then pushed 2 mm along the surface (still inside the 3 mm success radius), the
@@ -280,13 +292,8 @@ def test_kidney_labeller_labels_a_base_beside_the_site_down_where_the_expert_lab
     following the labeller places the rail again."""
     from rlman_ms.experts import straight_step
 
-    env = make("RlmanRetrieveRailKidney-v1", grasp_mode="attach")
+    env, expert, labeller = _kidney_rail_placed_by_the_labeller()
     u = env.unwrapped
-    expert, labeller = make_expert(u.spec.id), make_expert(u.spec.id, labeller=True)
-    env.reset(seed=1)
-    for _ in range(100):
-        if env.step(labeller(env))[-1]["success"].item():
-            break
     site_p, site_n = u.target_site
     tangent = torch.linalg.cross(site_n, torch.tensor([[1.0, 0.0, 0.0]]), dim=-1)
     tangent = tangent / torch.linalg.norm(tangent)
@@ -312,13 +319,8 @@ def test_kidney_labeller_leaves_the_turn_about_the_normal_alone_near_the_site():
     the labeller's does not (it only tilts the base normal onto the surface normal)."""
     from rlman_ms.experts import _rotate_vec, _turn_action, straight_step
 
-    env = make("RlmanRetrieveRailKidney-v1", grasp_mode="attach")
+    env, expert, labeller = _kidney_rail_placed_by_the_labeller()
     u = env.unwrapped
-    expert, labeller = make_expert(u.spec.id), make_expert(u.spec.id, labeller=True)
-    env.reset(seed=1)
-    for _ in range(100):
-        if env.step(labeller(env))[-1]["success"].item():
-            break
     site_n = u.target_site[1]
     for _ in range(3):  # 0.1 rad a step about the normal, the tcp moved so that the base stays
         turn = site_n * 0.1
