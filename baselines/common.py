@@ -55,6 +55,12 @@ def build_parser(algo: str, description: str, *, total_steps: int, num_envs: int
     p.add_argument("--eval-volume", default=None, choices=list(VOLUMES), help="test volume (default: --volume)")
     p.add_argument("--grasp-mode", default=None, choices=["attach", "physical"])
     p.add_argument("--demos", default=None, help="demonstration trajectory .h5 (ManiSkill format)")
+    if "image" in obs_modes:
+        p.add_argument("--views", default="endoscope", choices=["endoscope", "two_views"],
+                       help="RlmanReachTarget-v1's cameras, one grey channel each: the endoscope (the paper's frame), or "
+                            "a closer endoscope and a side camera that shows depth")
+        p.add_argument("--cnn", default="nature", choices=["nature", "keypoints"],
+                       help="image encoder: SB3's NatureCNN, or rlman_ms.learning.KeypointFeatures (a spatial softmax per view)")
     p.add_argument("--out", default=None, help=f"output folder (default runs/<env>/{algo}/seed<seed>)")
     p.add_argument("--resume", action="store_true", help="continue from --out's checkpoint if there is one")
     p.add_argument("--epoch-episodes", type=int, default=50)
@@ -82,6 +88,15 @@ def finish_args(args, algo: str):
     return args
 
 
+def image_policy_kwargs(args) -> dict:
+    """policy_kwargs for the image encoder --cnn chose (none: SB3's NatureCNN)."""
+    if getattr(args, "cnn", "nature") == "keypoints":
+        from rlman_ms.learning import KeypointFeatures
+
+        return dict(features_extractor_class=KeypointFeatures)
+    return {}
+
+
 def env_kwargs(args, volume: Optional[str] = None) -> dict:
     kw = dict(reward_mode=args.reward_mode, volume=volume or args.volume)
     if args.control_mode:
@@ -90,6 +105,8 @@ def env_kwargs(args, volume: Optional[str] = None) -> dict:
         kw["randomization"] = args.randomization
     if args.grasp_mode:
         kw["grasp_mode"] = args.grasp_mode
+    if getattr(args, "views", "endoscope") != "endoscope":  # runs from before the flag have none
+        kw["views"] = args.views
     return kw
 
 
@@ -433,7 +450,7 @@ ALGOS = {
     "td3_her": ("ddpg_her.py", "goal", "DDPGDemo", True),
     "td3_her_demos": ("ddpg_her.py", "goal", "DDPGDemo", True),
     "dagger": ("dagger.py", "goal", "DAgger", True),  # imitation with the scripted expert as labeller
-    "dqn_image": ("dqn_image.py", "image", "DQN", False),
+    "dqn_image": ("dqn_image.py", "image", "DQNDemo", False),  # SB3's DQN unless given demos
     "ppo_image": ("ppo_image.py", "image", "PPO", False),  # ppo.py --obs-mode image
 }
 
@@ -447,6 +464,9 @@ def algo_class(name: str):
     if name == "DAgger":
         from dagger import DAgger
         return DAgger
+    if name == "DQNDemo":
+        from dqn_image import DQNDemo
+        return DQNDemo
     return getattr(sb3, name)
 
 
@@ -463,6 +483,8 @@ def load_run(run_dir) -> tuple:
     if base not in ALGOS:
         raise SystemExit(f"{run_dir}: unknown algorithm {args.algo!r}")
     _, kind, cls, normalized = ALGOS[base]
+    if getattr(args, "obs_mode", None) == "image":  # e.g. dagger.py --obs-mode image
+        kind, normalized = "image", False
     for model_path, norm_path in ((run_dir / "final_model.zip", run_dir / "final_vecnormalize.pkl"),
                                   (run_dir / "checkpoint" / "model.zip", run_dir / "checkpoint" / "vecnormalize.pkl")):
         if model_path.is_file():

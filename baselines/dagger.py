@@ -13,6 +13,13 @@ policy's own. Every visited state goes into the aggregated data set with the exp
     python baselines/dagger.py --env-id RlmanRetrieveRailKidney-v1 --seed 0 --total-steps 60000
     python baselines/dagger.py --env-id RlmanPickPlaceRailObstacles-v1 --seed 0 --total-steps 50000
 
+With --obs-mode image the policy sees only the task's grey camera frames (a CNN actor; with
+--views two_views on RlmanReachTarget-v1 two channels) while the expert still labels from the
+state: it tells whether a frame holds what the action needs, apart from how an RL algorithm
+finds that action.
+
+    python baselines/dagger.py --env-id RlmanReachTarget-v1 --obs-mode image --views two_views --seed 0
+
 An imitation learner, not a reinforcement learner: it needs the expert at training time (not at
 test time: the epoch and final tests run the policy alone). It shares ddpg_her.py's outputs,
 --resume and checkpoints (the aggregated data set is the checkpoint's replay buffer).
@@ -89,7 +96,8 @@ class DAgger(TD3):
 
 
 def main(argv=None):
-    p = common.build_parser("dagger", __doc__, total_steps=50_000, num_envs=1, reward_mode="sparse")
+    p = common.build_parser("dagger", __doc__, total_steps=50_000, num_envs=1, reward_mode="sparse",
+                            obs_modes=("state", "image"))
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--beta-decay", type=float, default=0.5,
@@ -108,18 +116,23 @@ def main(argv=None):
     from rlman_ms.experts import make_expert
 
     expert = make_expert(args.env_id, labeller=True)  # the variant fit for labelling a learner, where one exists
-    run = common.Run(args, "goal", off_policy=True)
+    image = args.obs_mode == "image"
+    run = common.Run(args, "image" if image else "goal", off_policy=True)
 
     def build(venv):
-        return DAgger("MultiInputPolicy", venv, learning_rate=args.lr, batch_size=args.batch_size, buffer_size=args.total_steps,
+        if image:  # SB3's NatureCNN in front of the actor; frames are scaled to [0, 1], not normalised
+            policy = dict(policy="CnnPolicy", policy_kwargs=dict(net_arch=[256, 256], n_critics=1, **common.image_policy_kwargs(args)))
+        else:
+            policy = dict(policy="MultiInputPolicy", policy_kwargs=run.goal_policy_kwargs(net_arch=[256, 256, 256], n_critics=1))
+        return DAgger(env=venv, learning_rate=args.lr, batch_size=args.batch_size, buffer_size=args.total_steps,
                       learning_starts=args.learning_starts, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
-                      action_noise=None, policy_kwargs=run.goal_policy_kwargs(net_arch=[256, 256, 256], n_critics=1),
-                      tensorboard_log=str(run.out / "tb"), seed=args.seed, device="cpu", verbose=0)
+                      action_noise=None, tensorboard_log=str(run.out / "tb"), seed=args.seed, device="cpu", verbose=0, **policy)
 
     def attach(model, venv):
         model.expert, model.beta_decay, model.epoch_episodes = expert, args.beta_decay, args.epoch_episodes
 
-    return common.train(run, build, lambda path, venv: DAgger.load(path, env=venv, device="cpu"), after_build=attach)
+    return common.train(run, build, lambda path, venv: DAgger.load(path, env=venv, device="cpu"), after_build=attach,
+                        normalize=not image)
 
 
 if __name__ == "__main__":

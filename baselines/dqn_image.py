@@ -3,15 +3,210 @@ RlmanReachTarget-v1, with discrete tool steps along +-x, +-y, +-z and stay (half
 rlman_ms.learning.DiscreteStepActions).
 
     python baselines/dqn_image.py --env-id RlmanReachTarget-v1 --seed 0 --total-steps 50000
+
+The paper's setting is the default. `--views two_views` gives the policy the task's closer
+endoscope and a side camera as two grey channels (RlmanReachTarget-v1's views option: one
+frame hides the depth along the view ray), and `--reward-shaping progress` trains on the distance
+gained per step (rlman_ms.learning.ProgressReward) instead of the env's reward; the tests and
+the reported returns stay the env's (--reward-mode).
 """
 from __future__ import annotations
 
+import gymnasium as gym
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+
 import common
+
+from stable_baselines3 import DQN
+from stable_baselines3.common.buffers import ReplayBuffer
+
+DEMO_SEED_BASE = 500_000  # expert episodes use seeds DEMO_SEED_BASE + 1000 * seed + i: apart from training's and tests'
+
+
+def discrete_expert_action(env) -> int:
+    """The scripted reach expert on DiscreteStepActions: the step (or stay) that leaves the tool
+    tip nearest the target. It walks the 2.5 mm lattice to the lattice point nearest the target
+    and stays there."""
+    u = env.unwrapped
+    offset = (u.goal_pos - u.agent.tcp_pos)[0].detach().cpu().numpy()
+    steps = env.steps * u.step_size  # the 7 tool moves, metres
+    return int(np.argmin(np.linalg.norm(offset[None] - steps, axis=1)))
+
+
+def find_wrapper(env, cls):
+    while not isinstance(env, cls):
+        if not hasattr(env, "env"):
+            raise TypeError(f"no {cls.__name__} under {type(env).__name__}")
+        env = env.env
+    return env
+
+
+class AuxReplayBuffer(ReplayBuffer):
+    """SB3's ReplayBuffer that also keeps, for each transition, info[aux_key] of its next
+    state (a training-time quantity from the simulator, e.g. the tool-to-target offset), and
+    hands the sampled rows' values out as `last_aux` after each sample()."""
+
+    def __init__(self, *args, aux_key: str = "tool_to_goal_scaled", aux_dim: int = 3, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.aux_key = aux_key
+        self.aux = np.zeros((self.buffer_size, self.n_envs, aux_dim), dtype=np.float32)
+        self.last_aux = None
+
+    def add(self, obs, next_obs, action, reward, done, infos):
+        for env, info in enumerate(infos):
+            if self.aux_key not in info:
+                raise KeyError(f"AuxReplayBuffer needs info[{self.aux_key!r}]; the info has {sorted(info)}")
+            self.aux[self.pos, env] = info[self.aux_key]
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds, env=None):
+        if self.n_envs != 1:
+            raise ValueError("AuxReplayBuffer samples one env's transitions (n_envs=1)")
+        self.last_aux = th.as_tensor(self.aux[batch_inds, 0], device=self.device)
+        return super()._get_samples(batch_inds, env)
+
+
+class ToolToGoalInfo(gym.Wrapper):
+    """Puts the tool-to-target offset over omega, (g - p) / omega, into info as
+    "tool_to_goal_scaled": the auxiliary target of --aux-weight (training only; the policy
+    never sees it)."""
+
+    def _add(self, info):
+        u = self.env.unwrapped
+        offset = (u.goal_pos - u.agent.tcp_pos)[0] / u.workspace_half_size
+        return {**info, "tool_to_goal_scaled": offset.detach().cpu().numpy().astype(np.float32)}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return obs, self._add(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, self._add(info)
+
+
+class DQNDemo(DQN):
+    """DQN with demonstrations in the manner of DQfD (Hester et al. 2018): a second replay
+    buffer holds the scripted expert's transitions, every update adds a batch of them to the TD
+    loss and a large-margin loss on them, max_a [Q(s, a) + margin (a != a_E)] - Q(s, a_E), which
+    makes the expert's action the greedy one by a margin, and the network can be pretrained on
+    the demonstrations alone before the first env step. Without a demo buffer it is SB3's DQN."""
+
+    demo_buffer = None
+    demo_batch_size = 64
+    margin = 0.8
+    margin_weight = 1.0
+    aux_weight = 0.0
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + ["demo_buffer"]  # re-collected from the seed on load
+
+    def _losses(self, batch):
+        with th.no_grad():
+            next_q = self.q_net_target(batch.next_observations).max(dim=1).values.reshape(-1, 1)
+            target = batch.rewards + (1 - batch.dones) * self.gamma * next_q
+        q = self.q_net(batch.observations)
+        taken = q.gather(1, batch.actions.long())
+        return q, F.smooth_l1_loss(taken, target)
+
+    def demo_update(self, batch_size: int) -> tuple[th.Tensor, float, float]:
+        demos = self.demo_buffer.sample(self.demo_batch_size)
+        q, td_demo = self._losses(demos)
+        expert = demos.actions.long()
+        margins = th.full_like(q, self.margin).scatter(1, expert, 0.0)
+        margin_loss = ((q + margins).max(dim=1).values - q.gather(1, expert)[:, 0]).mean()
+        return td_demo + self.margin_weight * margin_loss, td_demo.item(), margin_loss.item()
+
+    def aux_loss(self, batch) -> th.Tensor:
+        """Mean squared error of the encoder's auxiliary read-out on the batch's next frames
+        against the buffer's auxiliary values of those frames (AuxReplayBuffer)."""
+        net = self.q_net
+        features = net.extract_features(batch.next_observations, net.features_extractor)
+        return F.mse_loss(net.features_extractor.aux_head(features), self.replay_buffer.last_aux)
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        if self.demo_buffer is None and not self.aux_weight:
+            return super().train(gradient_steps, batch_size)
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        logs = []
+        for _ in range(gradient_steps):
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            _, td_agent = self._losses(batch)
+            loss, log = td_agent, dict(loss=td_agent.item())
+            if self.aux_weight:
+                aux = self.aux_loss(batch)
+                loss, log["aux_loss"] = loss + self.aux_weight * aux, aux.item()
+            if self.demo_buffer is not None:
+                demo_loss, log["demo_td_loss"], log["margin_loss"] = self.demo_update(batch_size)
+                loss = loss + demo_loss
+            self._step(loss)
+            logs.append(log)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key in logs[0]:
+            self.logger.record(f"train/{key}", float(np.mean([log[key] for log in logs])))
+
+    def _step(self, loss):
+        self.policy.optimizer.zero_grad()
+        loss.backward()
+        th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+        self.policy.optimizer.step()
+
+    def pretrain_on_demos(self, steps: int, progress: bool = True) -> None:
+        """steps updates on the demonstrations alone (TD + margin), the target network synced
+        every target_update_interval updates, before the first env step."""
+        from tqdm import tqdm
+
+        self.policy.set_training_mode(True)
+        first = None
+        for i in tqdm(range(steps), desc="demo pretraining", disable=not progress, mininterval=5):
+            loss, td_demo, margin_loss = self.demo_update(self.batch_size)
+            self._step(loss)
+            first = first if first is not None else margin_loss
+            if (i + 1) % self.target_update_interval == 0:
+                self.q_net_target.load_state_dict(self.q_net.state_dict())
+        self.q_net_target.load_state_dict(self.q_net.state_dict())
+        self.policy.set_training_mode(False)
+        print(f"demo pretraining: {steps} updates, margin loss {first:.4f} -> {margin_loss:.4f}, demo TD loss {td_demo:.4f}")
+
+
+def collect_expert_demos(run, model, episodes: int, seed: int, reward_wrap=None, progress: bool = True):
+    """A ReplayBuffer of `episodes` scripted-expert episodes on the run's training env (same
+    frames, actions and, with reward_wrap, the same shaped reward as training), seeded from the
+    run's seed, laid out as the model's observations (SB3's channels-first images)."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+    from tqdm import tqdm
+
+    from rlman_ms.learning import DiscreteStepActions
+
+    env = run.make_one()
+    env = reward_wrap(env) if reward_wrap is not None else env
+    steps = env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else common.max_steps(run.args.env_id)
+    buffer = ReplayBuffer(episodes * steps, model.observation_space, model.action_space, device="cpu",
+                          handle_timeout_termination=False)
+    actions = find_wrapper(env, DiscreteStepActions)
+    chw = lambda frame: np.transpose(frame, (2, 0, 1))[None]
+    successes = 0
+    for i in tqdm(range(episodes), desc="expert demos", unit="episode", disable=not progress, mininterval=5):
+        obs, _ = env.reset(seed=DEMO_SEED_BASE + 1000 * seed + i)
+        for _ in range(steps):
+            action = discrete_expert_action(actions)
+            next_obs, reward, term, trunc, info = env.step(action)
+            buffer.add(chw(obs), chw(next_obs), np.array([[action]]), np.array([reward], dtype=np.float32),
+                       np.array([term], dtype=np.float32), [{}])
+            obs = next_obs
+            if term or trunc:
+                break
+        successes += int(bool(info.get("success", False)))
+    env.close()
+    print(f"expert demos: {episodes} episodes, {buffer.size()} transitions, success at the end {successes / episodes:.2f}")
+    return buffer
 
 
 def main(argv=None):
-    from stable_baselines3 import DQN
-
     from rlman_ms.learning import DiscreteStepActions
 
     p = common.build_parser("dqn_image", __doc__, total_steps=50_000, num_envs=1, reward_mode="dense", obs_modes=("image",))
@@ -22,18 +217,65 @@ def main(argv=None):
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--exploration-fraction", type=float, default=0.3)
     p.add_argument("--step-fraction", type=float, default=0.5, help="discrete step length / sigma (1 = 5 mm)")
+    p.add_argument("--reward-shaping", default="none", choices=["none", "progress"],
+                   help="progress: train on the distance gained per step in step lengths, +1 while successful")
+    p.add_argument("--gradient-steps", type=int, default=1, help="updates every 4 env steps")
+    p.add_argument("--target-update-interval", type=int, default=1000)
+    p.add_argument("--net-arch", type=int, nargs="+", default=None,
+                   help="Q-head layers after the CNN (default SB3's: none after NatureCNN, 64 64 after others)")
+    p.add_argument("--expert-episodes", type=int, default=0,
+                   help="scripted-expert episodes in a demo buffer (DQfD-style TD + margin loss; 0: plain DQN)")
+    p.add_argument("--demo-batch-size", type=int, default=64)
+    p.add_argument("--margin", type=float, default=0.8, help="large-margin loss: the expert's action leads by this")
+    p.add_argument("--margin-weight", type=float, default=1.0)
+    p.add_argument("--demo-pretrain-steps", type=int, default=0, help="updates on the demos alone before the first env step")
+    p.add_argument("--aux-weight", type=float, default=0.0,
+                   help="weight of an auxiliary loss: the encoder's linear read-out predicts the tool-to-target offset "
+                        "(over omega) of each frame from the simulator at training time (--cnn keypoints; 0: none)")
     args = common.finish_args(p.parse_args(argv), "dqn_image")
     if args.num_envs != 1:
         raise SystemExit("dqn_image.py trains one env in-process (--num-envs 1)")
-    run = common.Run(args, "image", off_policy=True, wrap_env=lambda env: DiscreteStepActions(env, args.step_fraction))
+    if args.demos:
+        raise SystemExit("dqn_image.py takes its demonstrations from the scripted expert (--expert-episodes), not --demos")
+    if args.demo_pretrain_steps and not args.expert_episodes:
+        raise SystemExit("--demo-pretrain-steps needs --expert-episodes")
+    if args.aux_weight and args.cnn != "keypoints":
+        raise SystemExit("--aux-weight reads out KeypointFeatures' aux head: use it with --cnn keypoints")
+    def wrap_train_env(env):
+        if args.reward_shaping == "progress":
+            from rlman_ms.learning import ProgressReward
+
+            # the discrete step's length: step_fraction of the env's sigma
+            env = ProgressReward(env, args.step_fraction * env.unwrapped.step_size)
+        return ToolToGoalInfo(env) if args.aux_weight else env
+
+    run = common.Run(args, "image", off_policy=True, wrap_train_env=wrap_train_env,
+                     wrap_env=lambda env: DiscreteStepActions(env, args.step_fraction))
 
     def build(venv):
-        return DQN("CnnPolicy", venv, learning_rate=args.lr, buffer_size=args.buffer_size, batch_size=args.batch_size,
-                   learning_starts=args.learning_starts, gamma=args.gamma, train_freq=4, gradient_steps=1,
-                   target_update_interval=1000, exploration_fraction=args.exploration_fraction, exploration_final_eps=0.05,
+        policy_kwargs = common.image_policy_kwargs(args) | ({} if args.net_arch is None else dict(net_arch=args.net_arch))
+        buffer = {}
+        if args.aux_weight:
+            policy_kwargs["features_extractor_kwargs"] = dict(aux_dim=3)
+            buffer = dict(replay_buffer_class=AuxReplayBuffer)
+        return DQNDemo("CnnPolicy", venv, policy_kwargs=policy_kwargs, **buffer, learning_rate=args.lr, buffer_size=args.buffer_size, batch_size=args.batch_size,
+                   learning_starts=args.learning_starts, gamma=args.gamma, train_freq=4, gradient_steps=args.gradient_steps,
+                   target_update_interval=args.target_update_interval, exploration_fraction=args.exploration_fraction,
+                   exploration_final_eps=0.05,
                    tensorboard_log=str(run.out / "tb"), seed=args.seed, device="cpu", verbose=0)
 
-    return common.train(run, build, lambda path, venv: DQN.load(path, env=venv, device="cpu"), normalize=False)
+    def attach_demos(model, venv):
+        model.aux_weight = args.aux_weight
+        if args.expert_episodes:
+            model.demo_buffer = collect_expert_demos(run, model, args.expert_episodes, args.seed, wrap_train_env,
+                                                     progress=not args.no_progress)
+            model.demo_batch_size, model.margin, model.margin_weight = args.demo_batch_size, args.margin, args.margin_weight
+            if args.demo_pretrain_steps and model.num_timesteps == 0:  # a fresh run, not a resumed one
+                model.pretrain_on_demos(args.demo_pretrain_steps, progress=not args.no_progress)
+                run.write_start_row(model, venv)
+
+    return common.train(run, build, lambda path, venv: DQNDemo.load(path, env=venv, device="cpu"), normalize=False,
+                        after_build=attach_demos)
 
 
 if __name__ == "__main__":

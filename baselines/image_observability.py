@@ -5,7 +5,8 @@ view ray (depth) and sideways, over many target positions.
     python baselines/image_observability.py --out results
 
 Writes <out>/image_observability.csv (one row per target position and shift) and prints the
-summary. A shift that leaves the frame unchanged cannot be told apart by any image policy, so
+summary; with --views two_views (the closer endoscope and the side camera, two channels) it writes
+<out>/image_observability_two_views.csv, the view ray being the closer endoscope's. A shift that leaves the frame unchanged cannot be told apart by any image policy, so
 the share of unchanged frames at 3 mm bounds what image-only reach can reach at a 3 mm threshold.
 """
 from __future__ import annotations
@@ -33,16 +34,19 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--targets", type=int, default=20, help="target positions (episode seeds 0..N-1)")
     p.add_argument("--size", type=int, default=64, help="frame size (the paper's 64)")
+    p.add_argument("--views", default="endoscope", choices=["endoscope", "two_views"], help="RlmanReachTarget-v1's cameras")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
 
-    env = make_env("RlmanReachTarget-v1", "image", image_size=args.size, control_mode="pd_ee_delta_pos")
+    two = args.views == "two_views"
+    env = make_env("RlmanReachTarget-v1", "image", image_size=args.size, control_mode="pd_ee_delta_pos",
+                   **(dict(views="two_views") if two else {}))
     u = env.unwrapped
-    eye = np.asarray(geo.ENDOSCOPE_EYE, dtype=np.float64)
+    eye = np.asarray(geo.CLOSE_ENDOSCOPE_EYE if two else geo.ENDOSCOPE_EYE, dtype=np.float64)
 
     def frame(pos):
         u.target.set_pose(Pose.create_from_pq(torch.as_tensor(np.asarray(pos, dtype=np.float32)[None])))
-        return env.env.observation(u.get_obs(u.get_info()))[0].cpu().numpy()[..., 0].astype(np.int32)
+        return env.env.observation(u.get_obs(u.get_info()))[0].cpu().numpy().astype(np.int32)  # H x W x cameras
 
     rows = []
     for seed in tqdm(range(args.targets), desc="targets", unit="target"):
@@ -60,12 +64,12 @@ def main(argv=None):
     env.close()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / "image_observability.csv", "w", newline="") as f:
+    with open(out / ("image_observability_two_views.csv" if two else "image_observability.csv"), "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     dist = np.mean([r["distance_to_camera_m"] for r in rows])
-    print(f"{args.size} x {args.size} frame, target about {dist:.2f} m from the endoscope: "
+    print(f"{args.size} x {args.size} frame ({args.views}), target about {dist:.2f} m from the endoscope: "
           f"{dist * geo.ENDOSCOPE_FOVY / args.size * 1000:.1f} mm per pixel (vertical), "
           f"{dist * geo.ENDOSCOPE_FOVY * geo.ENDOSCOPE_WIDTH / geo.ENDOSCOPE_HEIGHT / args.size * 1000:.1f} mm (horizontal)")
     print("| shift | direction | frames unchanged | mean pixels changed | mean max grey change |")

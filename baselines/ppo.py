@@ -23,7 +23,7 @@ def main(argv=None, image: bool = False):
     run = common.Run(args, "image" if image else "state", off_policy=False)
 
     def build(venv):
-        policy = dict(policy="CnnPolicy") if image else dict(policy="MlpPolicy", policy_kwargs=dict(net_arch=[256, 256]))
+        policy = dict(policy="CnnPolicy", policy_kwargs=common.image_policy_kwargs(args)) if image else dict(policy="MlpPolicy", policy_kwargs=dict(net_arch=[256, 256]))
         return PPO(env=venv, learning_rate=args.lr, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=10,
                    gamma=args.gamma, gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, tensorboard_log=str(run.out / "tb"),
                    seed=args.seed, device="cpu", verbose=0, **policy)

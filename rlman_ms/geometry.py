@@ -45,6 +45,18 @@ ENDOSCOPE_FAR = 0.70
 # tool are inside the 20 degree vertical view; tilted like an endoscope through a second port.
 ENDOSCOPE_EYE = np.array([0.0, -0.40, 0.40])
 ENDOSCOPE_TARGET = np.array([0.0, -0.005, 0.02])
+# RlmanReachTarget-v1's views="two_views" (a task without a rail to keep in frame): the endoscope
+# on the same line of sight but 0.34 m from the centre of the target box, so the box fills the
+# frame (about 2 mm per pixel of the 64 x 64 frame instead of 3-4 mm), and a second, square
+# camera across the box along -x, level with it, which sees y and z: the depth along the
+# endoscope's view ray that its frame alone cannot show (results/image_observability.csv).
+CLOSE_ENDOSCOPE_TARGET = np.array([0.0, 0.0, 0.039])
+CLOSE_ENDOSCOPE_EYE = CLOSE_ENDOSCOPE_TARGET - 0.34 * (ENDOSCOPE_TARGET - ENDOSCOPE_EYE) / np.linalg.norm(ENDOSCOPE_TARGET - ENDOSCOPE_EYE)
+SIDE_CAMERA_EYE = np.array([0.30, 0.0, 0.039])
+SIDE_CAMERA_TARGET = np.array([0.0, 0.0, 0.039])
+SIDE_CAMERA_SIZE = 128
+SIDE_CAMERA_FOVY = 0.45
+"""Radians: the box's near face (x = +5 cm, 0.25 m away) spans +-5 cm in y within +-0.225 rad."""
 
 # --- The PAF rail (facts.md section 3) ----------------------------------------------------
 RAIL_WIDTH = 0.0109

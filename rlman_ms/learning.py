@@ -6,7 +6,8 @@ goal-conditioned form that HER needs.
 
 kind="state": flat float32 state vector; kind="goal": Dict(observation, achieved_goal,
 desired_goal) with a vectorised compute_reward; kind="image": the paper's 64 x 64 grey
-endoscope frame (uint8, H x W x 1). Every kind is one ManiSkill env (num_envs=1, physx_cpu) with
+endoscope frame (uint8, H x W x 1; one channel per camera where the task has more, e.g.
+RlmanReachTarget-v1 with views="two_views"). Every kind is one ManiSkill env (num_envs=1, physx_cpu) with
 numpy in and out and no batch dimension; parallelism on a CPU is several processes
 (make_vec_env, SB3's SubprocVecEnv with forkserver).
 
@@ -284,7 +285,8 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
     if kind == "goal":
         env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode)
     elif kind == "image":
-        env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size), ignore_terminations, fail_ends_episode)
+        # one grey channel per sensor camera: the endoscope alone unless the task was made with more
+        env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size, camera=None), ignore_terminations, fail_ends_episode)
     else:
         env = FlatEnv(env, ignore_terminations, fail_ends_episode)
     if seed is not None:
@@ -384,3 +386,82 @@ def goal_policy_kwargs(env: gym.Env, fine_scale: float | None = FINE_SCALE, **kw
     return dict(features_extractor_class=GoalFeatures,
                 features_extractor_kwargs=dict(center=center, scale=float(u.workspace_half_size), fine_scale=fine_scale),
                 **kwargs)
+
+
+class ProgressReward(gym.Wrapper):
+    """A shaped reward for a learner that must tell one step from another: the distance
+    (metres, info[distance_key]) gained this step in units of `step_length`, plus
+    `success_bonus` while the task's success holds. A step straight at the goal earns about +1,
+    one away about -1, staying 0: the gap between actions is the size of the reward itself,
+    where under the task's dense reward, -||p - g|| / omega per step, it is a few per cent of the
+    return (that is what an image DQN has to resolve). The sum over an episode telescopes to
+    (d_0 - d_T) / step_length plus the bonus, so it still favours ending at the goal. Training
+    only: success and the env's own reward (info["task_reward"]) are left as they are."""
+
+    def __init__(self, env: gym.Env, step_length: float, distance_key: str = "tool_to_goal_dist",
+                 success_bonus: float = 1.0):
+        super().__init__(env)
+        if not (np.isfinite(step_length) and step_length > 0):
+            raise ValueError(f"step_length must be positive metres, got {step_length!r}")
+        self.step_length, self.distance_key, self.success_bonus = float(step_length), distance_key, float(success_bonus)
+        self._distance = None
+
+    def _read(self, info: dict) -> float:
+        if self.distance_key not in info:
+            raise KeyError(f"ProgressReward needs info[{self.distance_key!r}]; the env's info has {sorted(info)}")
+        return float(info[self.distance_key])
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._distance = self._read(info)
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        distance = self._read(info)
+        shaped = (self._distance - distance) / self.step_length + self.success_bonus * float(bool(info.get("success", False)))
+        self._distance = distance
+        return obs, shaped, terminated, truncated, {**info, "task_reward": reward}
+
+
+def keypoint_feature_extractor():
+    """SB3 features extractor class for grey camera frames (C views, C x H x W): a small
+    convolutional net applied to each view alone, then a spatial softmax per feature map that
+    turns each map into the image coordinates of where it responds most (its expected x and y
+    over the map; Levine et al. 2016). A reach policy needs where the tool tip and the 5 mm
+    target are, which the coordinates give directly: SB3's NatureCNN, whose stride-4 first layer
+    and dense head must learn positions from a 2-3 pixel target, stayed at chance where this one
+    learned the offset (baselines/README.md)."""
+    import torch.nn as nn
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    class KeypointFeatures(BaseFeaturesExtractor):
+        def __init__(self, observation_space: gym.spaces.Box, keypoints: int = 16, aux_dim: int = 0):
+            views = int(observation_space.shape[0])  # channels first: SB3 transposes image spaces
+            super().__init__(observation_space, features_dim=views * 2 * keypoints)
+            self.views, self.keypoints = views, int(keypoints)
+            # an optional linear read-out of the features, trained (by dqn_image.py --aux-weight) to
+            # predict a training-time quantity such as the tool-to-target offset; unused in forward
+            self.aux_head = nn.Linear(self.features_dim, aux_dim) if aux_dim else None
+            self.conv = nn.Sequential(
+                nn.Conv2d(1, 16, 5, stride=2, padding=2), nn.ReLU(),
+                nn.Conv2d(16, 32, 3, padding=1), nn.ReLU(),
+                nn.Conv2d(32, self.keypoints, 3, padding=1),
+            )
+            self.log_temperature = nn.Parameter(torch.zeros(1))  # a learned sharpness of the softmax
+
+        def forward(self, frames: torch.Tensor) -> torch.Tensor:
+            batch, views, height, width = frames.shape
+            maps = self.conv(frames.reshape(batch * views, 1, height, width))
+            h, w = maps.shape[-2:]
+            weights = torch.softmax(maps.flatten(2) / self.log_temperature.exp(), dim=-1).reshape(-1, self.keypoints, h, w)
+            xs = torch.linspace(-1.0, 1.0, w, device=frames.device, dtype=frames.dtype)
+            ys = torch.linspace(-1.0, 1.0, h, device=frames.device, dtype=frames.dtype)
+            kx = (weights.sum(dim=2) * xs).sum(dim=-1)
+            ky = (weights.sum(dim=3) * ys).sum(dim=-1)
+            return torch.cat([kx, ky], dim=1).reshape(batch, views * 2 * self.keypoints)
+
+    return KeypointFeatures
+
+
+KeypointFeatures = keypoint_feature_extractor()

@@ -1,6 +1,8 @@
 """Observation wrappers."""
 from __future__ import annotations
 
+from typing import Sequence, Union
+
 import cv2
 import gymnasium as gym
 import numpy as np
@@ -11,17 +13,26 @@ class EndoscopeGreyWrapper(gym.ObservationWrapper):
     """The paper's image state: the endoscope's RGB frame as a 64 x 64 grey image (OpenCV).
 
     Wrap a ManiSkill env made with an obs mode that includes rgb (e.g. obs_mode="rgb").
-    Observations become uint8 tensors of shape (num_envs, size, size, 1); with
-    include_state=True a dict {"image": ..., "state": flat agent + task state} instead.
+    Observations become uint8 tensors of shape (num_envs, size, size, C), one grey channel per
+    camera: `camera` names one camera or a sequence of them (None: every sensor camera of the
+    env, in its order; the endoscope alone for every task's default cameras, endoscope and
+    side for RlmanReachTarget-v1 with views="two_views"). With include_state=True a dict
+    {"image": ..., "state": flat agent + task state} instead.
     """
 
-    def __init__(self, env: gym.Env, size: int = 64, camera: str = "endoscope", include_state: bool = False):
+    def __init__(self, env: gym.Env, size: int = 64, camera: Union[str, Sequence[str], None] = "endoscope",
+                 include_state: bool = False):
         super().__init__(env)
         base = env.unwrapped
         if "rgb" not in base.obs_mode:
             raise ValueError(f"EndoscopeGreyWrapper needs an rgb obs mode, the env has obs_mode={base.obs_mode!r}")
-        self.size, self.camera, self.include_state = int(size), camera, include_state
-        image_space = gym.spaces.Box(0, 255, (base.num_envs, self.size, self.size, 1), dtype=np.uint8)
+        available = list(base._init_raw_obs["sensor_data"])
+        cameras = available if camera is None else [camera] if isinstance(camera, str) else list(camera)
+        missing = [c for c in cameras if c not in available]
+        if missing or not cameras:
+            raise KeyError(f"cameras {missing or cameras} not in the observation; cameras: {available}")
+        self.size, self.cameras, self.include_state = int(size), tuple(cameras), include_state
+        image_space = gym.spaces.Box(0, 255, (base.num_envs, self.size, self.size, len(self.cameras)), dtype=np.uint8)
         if include_state:
             state = self._state(base._init_raw_obs)
             state_space = gym.spaces.Box(-np.inf, np.inf, tuple(state.shape), dtype=np.float32)
@@ -45,9 +56,10 @@ class EndoscopeGreyWrapper(gym.ObservationWrapper):
         return torch.from_numpy(out).to(rgb.device)
 
     def observation(self, obs):
-        if self.camera not in obs["sensor_data"]:
-            raise KeyError(f"camera {self.camera!r} not in the observation; cameras: {list(obs['sensor_data'])}")
-        image = self.grey(obs["sensor_data"][self.camera]["rgb"])
+        for camera in self.cameras:
+            if camera not in obs["sensor_data"]:
+                raise KeyError(f"camera {camera!r} not in the observation; cameras: {list(obs['sensor_data'])}")
+        image = torch.cat([self.grey(obs["sensor_data"][c]["rgb"]) for c in self.cameras], dim=-1)
         if self.include_state:
             return dict(image=image, state=self._state(obs))
         return image

@@ -92,12 +92,60 @@ def test_sac_her_goal_obs(tmp_path):
 
 
 def test_image_dqn_and_ppo(tmp_path):
+    import common
+
     run_script("dqn_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--learning-starts", 50,
-               "--out", tmp_path / "dqn", *TINY)
-    check_outputs(tmp_path / "dqn", 200)
+               "--views", "two_views", "--reward-shaping", "progress", "--cnn", "keypoints", "--net-arch", 32,
+               "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--out", tmp_path / "dqn", *TINY)
+    rows, _ = check_outputs(tmp_path / "dqn", 200)
+    assert read_csv(tmp_path / "dqn" / "metrics.csv")[0]["epoch"] == "0"  # the test after demo pretraining
+    # the tests report the env's dense reward (<= 0), not the shaped training reward
+    assert all(float(r["return"]) <= 0 for r in rows)
+    args, model, _ = common.load_run(tmp_path / "dqn")
+    assert args.views == "two_views" and model.observation_space.shape == (2, 64, 64)  # two channels, SB3's C x H x W
+    assert type(model.q_net.features_extractor).__name__ == "KeypointFeatures"
+    assert model.q_net.features_extractor.aux_head.out_features == 3 and model.aux_weight == 10
     run_script("ppo_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--num-envs", 1, "--n-steps", 100,
                "--batch-size", 50, "--out", tmp_path / "ppo_img", *TINY)
     check_outputs(tmp_path / "ppo_img", 200)
+
+
+def test_aux_replay_buffer_hands_out_the_sampled_rows_aux_values():
+    """AuxReplayBuffer keeps info[aux_key] of each transition's next state and gives the sampled
+    rows' values with the batch; a missing key is an error that names it."""
+    import gymnasium as gym
+    import torch
+
+    from dqn_image import AuxReplayBuffer
+
+    obs_space = gym.spaces.Box(0, 255, (2, 8, 8), dtype=np.uint8)
+    buffer = AuxReplayBuffer(50, obs_space, gym.spaces.Discrete(7), device="cpu", handle_timeout_termination=False)
+    for i in range(30):
+        frame = np.full((1, 2, 8, 8), i, dtype=np.uint8)
+        buffer.add(frame, frame + 1, np.array([[i % 7]]), np.array([float(i)]), np.array([0.0]),
+                   [{"tool_to_goal_scaled": np.array([i, -i, 2 * i], dtype=np.float32)}])
+    batch = buffer.sample(16)
+    index = batch.rewards[:, 0]
+    assert torch.equal(batch.observations[:, 0, 0, 0].float(), index)
+    assert torch.equal(buffer.last_aux, torch.stack([index, -index, 2 * index], dim=1))
+    with pytest.raises(KeyError, match="tool_to_goal_scaled"):
+        buffer.add(frame, frame, np.array([[0]]), np.array([0.0]), np.array([0.0]), [{}])
+
+
+def test_discrete_reach_expert_ends_on_the_target():
+    """dqn_image.py's expert on the 7 discrete steps walks the 2.5 mm lattice to the target:
+    every episode, from random starts, ends within 3 mm."""
+    import dqn_image
+    from rlman_ms.learning import DiscreteStepActions, make_env
+
+    env = DiscreteStepActions(make_env("RlmanReachTarget-v1", "state", randomization=["tool_pos", "target"],
+                                       control_mode="pd_ee_delta_pos"), 0.5)
+    for seed in range(5):
+        env.reset(seed=seed)
+        for _ in range(100):
+            _, _, _, _, info = env.step(dqn_image.discrete_expert_action(env))
+        assert info["success"] and info["tool_to_goal_dist"] < 0.003, seed
+    env.close()
 
 
 @pytest.mark.parametrize("script,total,kill_epoch", [("ddpg_her.py", 800, 3), ("dagger.py", 400, 2)])

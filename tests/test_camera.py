@@ -66,3 +66,46 @@ def test_grey_wrapper_gives_the_papers_64x64_frame():
     assert o["image"].shape == (1, 64, 64, 1) and o["state"].ndim == 2
     with pytest.raises(ValueError, match="rgb"):
         EndoscopeGreyWrapper(make("RlmanReachTarget-v1", obs_mode="state"))
+
+
+def test_reach_target_two_views_see_tool_and_target_and_show_depth():
+    """views="two_views": the closer endoscope and the side camera both keep the tool tip and the
+    target in frame over random starts and targets, the image kind stacks them as two channels,
+    and a 3 mm move of the target along the endoscope's view ray, which the paper's frame can
+    miss (results/image_observability.csv), changes the two-channel frame."""
+    from mani_skill.utils.structs.pose import Pose
+
+    from rlman_ms.learning import make_env
+
+    env = make("RlmanReachTarget-v1", obs_mode="rgb", views="two_views", randomization=["tool_pos", "target"])
+    u = env.unwrapped
+    for seed in range(30):
+        obs, _ = env.reset(seed=seed)
+        for cam, (width, height) in (("endoscope", (geo.ENDOSCOPE_WIDTH, geo.ENDOSCOPE_HEIGHT)),
+                                     ("side", (geo.SIDE_CAMERA_SIZE, geo.SIDE_CAMERA_SIZE))):
+            assert obs["sensor_data"][cam]["rgb"].shape == (1, height, width, 3)
+            uv, depth = project(torch.cat([u.agent.tcp_pos, u.goal_pos]), obs["sensor_param"][cam])
+            assert bool(torch.all((uv[:, 0] >= 2) & (uv[:, 0] < width - 2) & (uv[:, 1] >= 2) & (uv[:, 1] < height - 2)
+                                  & (depth > geo.ENDOSCOPE_NEAR))), (seed, cam, uv)
+    env.close()
+    with pytest.raises(ValueError, match="views"):
+        make("RlmanReachTarget-v1", views="stereo")
+
+    image = make_env("RlmanReachTarget-v1", "image", views="two_views", control_mode="pd_ee_delta_pos")
+    assert image.observation_space.shape == (64, 64, 2)
+    u = image.unwrapped
+    ray = torch.as_tensor(geo.CLOSE_ENDOSCOPE_TARGET - geo.CLOSE_ENDOSCOPE_EYE, dtype=torch.float32)
+    ray = ray / torch.linalg.norm(ray)
+
+    def frame(pos):
+        u.target.set_pose(Pose.create_from_pq(pos))
+        return image.env.observation(u.get_obs(u.get_info()))[0].to(torch.int32)
+
+    changed = 0
+    for seed in range(10):
+        image.reset(seed=seed)
+        target = u.target.pose.p.clone()
+        base = frame(target)
+        changed += int((frame(target + 0.003 * ray) - base)[..., 1].abs().max() > 0)  # the side channel
+    image.close()
+    assert changed == 10

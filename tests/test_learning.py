@@ -193,3 +193,71 @@ def test_goal_obs_fine_tool_to_site_term():
     with pytest.raises(ValueError, match="fine_scale"):
         make_env("RlmanPickPlaceRail-v1", "goal", fine_scale=-1.0)
     fine.close(); plain.close()
+
+
+def test_progress_reward_counts_the_distance_gained_per_step():
+    """ProgressReward: a step at the goal earns about +1 step length, a step away about -1,
+    staying 0, plus the bonus while successful; the env's own reward is kept in info."""
+    from rlman_ms.learning import ProgressReward
+
+    env = make_env("RlmanReachTarget-v1", "state", control_mode="pd_ee_delta_pos", reward_mode="dense")
+    step = 0.5 * env.unwrapped.step_size
+    shaped = ProgressReward(DiscreteStepActions(env, 0.5), step)
+    shaped.reset(seed=3)
+    u = env.unwrapped
+    offset = (u.goal_pos - u.agent.tcp_pos)[0].cpu().numpy()
+    axis = int(np.argmax(np.abs(offset)))
+    towards = 2 * axis + (0 if offset[axis] > 0 else 1)  # DiscreteStepActions: +x, -x, +y, -y, +z, -z, stay
+    away = towards + 1 if towards % 2 == 0 else towards - 1
+    rewards = {}
+    for name, action in (("towards", towards), ("stay", 6), ("away", away)):
+        for _ in range(3):  # the PD tool settles over a few steps; the sum is what a step is worth
+            d0 = float(u.evaluate()["tool_to_goal_dist"][0])
+            _, r, _, _, info = shaped.step(action)
+            rewards.setdefault(name, []).append(r)
+            assert r == pytest.approx((d0 - info["tool_to_goal_dist"]) / step, abs=1e-5)
+            assert info["task_reward"] == pytest.approx(-info["tool_to_goal_dist"] / u.workspace_half_size, abs=1e-6)
+    # along the largest offset axis most of each step is gained or lost (the tool lags its PD
+    # target a little and the offset is not all along that axis)
+    assert sum(rewards["towards"]) > 1.0 and sum(rewards["away"]) < -1.0
+    assert abs(sum(rewards["stay"])) < abs(sum(rewards["towards"])) / 2
+    with pytest.raises(ValueError, match="step_length"):
+        ProgressReward(env, 0.0)
+    bad = ProgressReward(env, step, distance_key="no_such_distance")
+    with pytest.raises(KeyError, match="no_such_distance"):
+        bad.reset(seed=0)
+    env.close()
+
+
+def test_keypoint_features_give_where_each_view_is_brightest():
+    """KeypointFeatures: per view and feature map, the expected image coordinates under a
+    spatial softmax. With a sharp 1 x 1 map of the brightness itself, they are where the one
+    bright pixel of each view is, in [-1, 1] (x to the right, y down)."""
+    import gymnasium as gym
+    import torch
+    from torch import nn
+
+    from rlman_ms.learning import KeypointFeatures
+
+    space = gym.spaces.Box(0, 255, (2, 64, 64), dtype=np.uint8)
+    extractor = KeypointFeatures(space, keypoints=4)
+    assert extractor.features_dim == 2 * 2 * 4
+    frames = torch.rand(3, 2, 64, 64)
+    out = extractor(frames)
+    assert out.shape == (3, 16) and out.abs().max() <= 1.0
+    out.sum().backward()
+    assert all(p.grad is not None for p in extractor.parameters())
+
+    extractor.conv = nn.Conv2d(1, 4, 1)
+    with torch.no_grad():
+        extractor.conv.weight.fill_(200.0)
+        extractor.conv.bias.zero_()
+    frames = torch.zeros(1, 2, 64, 64)
+    frames[0, 0, 16, 48] = 1.0  # view 0: row 16, column 48
+    frames[0, 1, 60, 5] = 1.0  # view 1: row 60, column 5
+    kx, ky = extractor(frames).reshape(2, 2, 4).unbind(dim=1)  # (views, x|y, keypoints)
+    to_unit = lambda i: 2 * i / 63 - 1
+    assert torch.allclose(kx[0], torch.full((4,), to_unit(48)), atol=1e-3)
+    assert torch.allclose(ky[0], torch.full((4,), to_unit(16)), atol=1e-3)
+    assert torch.allclose(kx[1], torch.full((4,), to_unit(5)), atol=1e-3)
+    assert torch.allclose(ky[1], torch.full((4,), to_unit(60)), atol=1e-3)

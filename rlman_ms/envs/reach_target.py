@@ -5,8 +5,11 @@ from typing import Any
 
 import torch
 
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
 from mani_skill.utils.registration import register_env
 
+from rlman_ms import geometry as geo
 from rlman_ms.envs.base import RlmanBaseEnv
 
 # Where the target sits when it is not randomised (inside the train volume).
@@ -29,11 +32,37 @@ class RlmanReachTargetEnv(RlmanBaseEnv):
     **Observations:** state: qpos, qvel, tcp position (normalised), tcp quaternion, jaw opening,
     goal and tool-to-goal (normalised). Image modes drop the goal terms: the target is seen by
     the `endoscope` camera.
+
+    **Cameras** (`views`): `"endoscope"` (default) is the endoscope of every rlman task, placed
+    to keep a whole rail in frame; in its frame a target a few millimetres nearer or farther
+    along the view ray looks the same. `"two_views"` moves the endoscope in along the same line
+    of sight until the target box fills its frame and adds a `side` camera (128 x 128) across
+    the box along -x, which shows that depth (geometry.CLOSE_ENDOSCOPE_EYE, SIDE_CAMERA_*).
     """
 
     TASK_VARIABLES = ("tool_pos", "target")
     GOAL_OBS_KEYS = ("goal_pos", "tcp_to_goal")
     DEFAULT_RANDOMIZATION = ("target",)
+    VIEWS = ("endoscope", "two_views")
+
+    def __init__(self, *args, views: str = "endoscope", **kwargs):
+        if views not in self.VIEWS:
+            raise ValueError(f"unknown views {views!r}: valid views are {list(self.VIEWS)}")
+        self.views = views
+        super().__init__(*args, **kwargs)
+
+    @property
+    def _default_sensor_configs(self):
+        if self.views == "endoscope":
+            return super()._default_sensor_configs
+        endoscope = sapien_utils.look_at(eye=geo.CLOSE_ENDOSCOPE_EYE, target=geo.CLOSE_ENDOSCOPE_TARGET)
+        side = sapien_utils.look_at(eye=geo.SIDE_CAMERA_EYE, target=geo.SIDE_CAMERA_TARGET)
+        return [
+            CameraConfig("endoscope", endoscope, geo.ENDOSCOPE_WIDTH, geo.ENDOSCOPE_HEIGHT, geo.ENDOSCOPE_FOVY,
+                         geo.ENDOSCOPE_NEAR, geo.ENDOSCOPE_FAR),
+            CameraConfig("side", side, geo.SIDE_CAMERA_SIZE, geo.SIDE_CAMERA_SIZE, geo.SIDE_CAMERA_FOVY,
+                         geo.ENDOSCOPE_NEAR, geo.ENDOSCOPE_FAR),
+        ]
 
     def _load_scene(self, options: dict):
         super()._load_scene(options)
