@@ -105,6 +105,13 @@ def test_image_dqn_and_ppo(tmp_path):
     assert args.views == "two_views" and model.observation_space.shape == (2, 64, 64)  # two channels, SB3's C x H x W
     assert type(model.q_net.features_extractor).__name__ == "KeypointFeatures"
     assert model.q_net.features_extractor.aux_head.out_features == 3 and model.aux_weight == 10
+    # DAgger on the frames alone (the expert labels from the state): the encoder and the image kind load back
+    run_script("dagger.py", "--env-id", "RlmanReachTarget-v1", "--obs-mode", "image", "--views", "two_views", "--cnn", "keypoints",
+               "--total-steps", 100, "--learning-starts", 50, "--out", tmp_path / "dagger_img", *TINY)
+    check_outputs(tmp_path / "dagger_img", 100)
+    args, model, norm = common.load_run(tmp_path / "dagger_img")
+    assert norm is None and model.observation_space.shape == (2, 64, 64)
+    assert type(model.actor.features_extractor).__name__ == "KeypointFeatures"
     run_script("ppo_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--num-envs", 1, "--n-steps", 100,
                "--batch-size", 50, "--out", tmp_path / "ppo_img", *TINY)
     check_outputs(tmp_path / "ppo_img", 200)
