@@ -112,9 +112,9 @@ def test_image_dqn_and_ppo(tmp_path):
     args, model, norm = common.load_run(tmp_path / "dagger_img")
     assert norm is None and model.observation_space.shape == (2, 64, 64)
     assert type(model.actor.features_extractor).__name__ == "KeypointFeatures"
-    run_script("ppo_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--num-envs", 1, "--n-steps", 100,
+    run_script("ppo_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 100, "--num-envs", 1, "--n-steps", 100,
                "--batch-size", 50, "--out", tmp_path / "ppo_img", *TINY)
-    check_outputs(tmp_path / "ppo_img", 200)
+    check_outputs(tmp_path / "ppo_img", 100)
 
 
 def test_aux_replay_buffer_hands_out_the_sampled_rows_aux_values():

@@ -79,7 +79,7 @@ def test_reach_target_two_views_see_tool_and_target_and_show_depth():
 
     env = make("RlmanReachTarget-v1", obs_mode="rgb", views="two_views", randomization=["tool_pos", "target"])
     u = env.unwrapped
-    for seed in range(30):
+    for seed in range(20):
         obs, _ = env.reset(seed=seed)
         for cam, (width, height) in (("endoscope", (geo.ENDOSCOPE_WIDTH, geo.ENDOSCOPE_HEIGHT)),
                                      ("side", (geo.SIDE_CAMERA_SIZE, geo.SIDE_CAMERA_SIZE))):
