@@ -56,7 +56,9 @@ def build_parser(algo: str, description: str, *, total_steps: int, num_envs: int
     p.add_argument("--grasp-mode", default=None, choices=["attach", "physical"])
     p.add_argument("--demos", default=None, help="demonstration trajectory .h5 (ManiSkill format)")
     if "image" in obs_modes:
-        p.add_argument("--views", default="endoscope", choices=["endoscope", "two_views"],
+        from rlman_ms.envs.reach_target import RlmanReachTargetEnv
+
+        p.add_argument("--views", default="endoscope", choices=list(RlmanReachTargetEnv.VIEWS),
                        help="RlmanReachTarget-v1's cameras, one grey channel each: the endoscope (the paper's frame), or "
                             "a closer endoscope and a side camera that shows depth")
         p.add_argument("--cnn", default="nature", choices=["nature", "keypoints"],

@@ -34,7 +34,9 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--targets", type=int, default=20, help="target positions (episode seeds 0..N-1)")
     p.add_argument("--size", type=int, default=64, help="frame size (the paper's 64)")
-    p.add_argument("--views", default="endoscope", choices=["endoscope", "two_views"], help="RlmanReachTarget-v1's cameras")
+    from rlman_ms.envs.reach_target import RlmanReachTargetEnv
+
+    p.add_argument("--views", default="endoscope", choices=list(RlmanReachTargetEnv.VIEWS), help="RlmanReachTarget-v1's cameras")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
 

@@ -88,13 +88,16 @@ class RlmanBaseEnv(BaseEnv):
             default_materials_config=DefaultMaterialsConfig(static_friction=0.6, dynamic_friction=0.6, restitution=0.0),
         )
 
+    @staticmethod
+    def endoscope_camera(eye=geo.ENDOSCOPE_EYE, target=geo.ENDOSCOPE_TARGET) -> CameraConfig:
+        """The endoscope's camera (facts.md section 2 intrinsics) looking from eye at target."""
+        pose = sapien_utils.look_at(eye=eye, target=target)
+        return CameraConfig("endoscope", pose, geo.ENDOSCOPE_WIDTH, geo.ENDOSCOPE_HEIGHT, geo.ENDOSCOPE_FOVY,
+                            geo.ENDOSCOPE_NEAR, geo.ENDOSCOPE_FAR)
+
     @property
     def _default_sensor_configs(self):
-        pose = sapien_utils.look_at(eye=geo.ENDOSCOPE_EYE, target=geo.ENDOSCOPE_TARGET)
-        return [
-            CameraConfig("endoscope", pose, geo.ENDOSCOPE_WIDTH, geo.ENDOSCOPE_HEIGHT, geo.ENDOSCOPE_FOVY,
-                         geo.ENDOSCOPE_NEAR, geo.ENDOSCOPE_FAR)
-        ]
+        return [self.endoscope_camera()]
 
     @property
     def _default_human_render_camera_configs(self):

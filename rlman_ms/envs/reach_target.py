@@ -55,11 +55,9 @@ class RlmanReachTargetEnv(RlmanBaseEnv):
     def _default_sensor_configs(self):
         if self.views == "endoscope":
             return super()._default_sensor_configs
-        endoscope = sapien_utils.look_at(eye=geo.CLOSE_ENDOSCOPE_EYE, target=geo.CLOSE_ENDOSCOPE_TARGET)
         side = sapien_utils.look_at(eye=geo.SIDE_CAMERA_EYE, target=geo.SIDE_CAMERA_TARGET)
         return [
-            CameraConfig("endoscope", endoscope, geo.ENDOSCOPE_WIDTH, geo.ENDOSCOPE_HEIGHT, geo.ENDOSCOPE_FOVY,
-                         geo.ENDOSCOPE_NEAR, geo.ENDOSCOPE_FAR),
+            self.endoscope_camera(geo.CLOSE_ENDOSCOPE_EYE, geo.CLOSE_ENDOSCOPE_TARGET),
             CameraConfig("side", side, geo.SIDE_CAMERA_SIZE, geo.SIDE_CAMERA_SIZE, geo.SIDE_CAMERA_FOVY,
                          geo.ENDOSCOPE_NEAR, geo.ENDOSCOPE_FAR),
         ]
