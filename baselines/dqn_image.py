@@ -44,11 +44,12 @@ def find_wrapper(env, cls):
 
 
 class AuxReplayBuffer(ReplayBuffer):
-    """SB3's ReplayBuffer that also keeps, for each transition, info[aux_key] of its next
-    state (a training-time quantity from the simulator, e.g. the tool-to-target offset), and
-    hands the sampled rows' values out as `last_aux` after each sample()."""
+    """SB3's ReplayBuffer that also keeps, for each transition, info[aux_key] (a training-time
+    quantity from the simulator; by default ToolToGoalInfo's tool-to-target offset at the
+    transition's observation), and hands the sampled rows' values out as `last_aux` after each
+    sample()."""
 
-    def __init__(self, *args, aux_key: str = "tool_to_goal_scaled", aux_dim: int = 3, **kwargs):
+    def __init__(self, *args, aux_key: str = "obs_tool_to_goal_scaled", aux_dim: int = 3, **kwargs):
         super().__init__(*args, **kwargs)
         self.aux_key = aux_key
         self.aux = np.zeros((self.buffer_size, self.n_envs, aux_dim), dtype=np.float32)
@@ -69,22 +70,32 @@ class AuxReplayBuffer(ReplayBuffer):
 
 
 class ToolToGoalInfo(gym.Wrapper):
-    """Puts the tool-to-target offset over omega, (g - p) / omega, into info as
-    "tool_to_goal_scaled": the auxiliary target of --aux-weight (training only; the policy
-    never sees it)."""
+    """Puts the tool-to-target offset over omega, (g - p) / omega, into info: as
+    "tool_to_goal_scaled" for the state the step (or reset) returns, and as
+    "obs_tool_to_goal_scaled" for the state the step's action was chosen in. The latter is the
+    auxiliary target of --aux-weight, so the read-out shares the Q-network's forward pass on
+    the batch's observations (training only; the policy never sees it)."""
 
-    def _add(self, info):
+    _offset = None
+
+    def _tool_to_goal_scaled(self):
         u = self.env.unwrapped
         offset = (u.goal_pos - u.agent.tcp_pos)[0] / u.workspace_half_size
-        return {**info, "tool_to_goal_scaled": offset.detach().cpu().numpy().astype(np.float32)}
+        return offset.detach().cpu().numpy().astype(np.float32)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        return obs, self._add(info)
+        self._offset = self._tool_to_goal_scaled()
+        return obs, {**info, "tool_to_goal_scaled": self._offset}
 
     def step(self, action):
+        if self._offset is None:
+            raise RuntimeError("ToolToGoalInfo.step before reset")
+        before = self._offset
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return obs, reward, terminated, truncated, self._add(info)
+        self._offset = self._tool_to_goal_scaled()
+        return obs, reward, terminated, truncated, {**info, "tool_to_goal_scaled": self._offset,
+                                                    "obs_tool_to_goal_scaled": before}
 
 
 class DQNDemo(DQN):
@@ -104,27 +115,28 @@ class DQNDemo(DQN):
         return super()._excluded_save_params() + ["demo_buffer"]  # re-collected from the seed on load
 
     def _losses(self, batch):
+        """Q-values of the batch, its TD loss and the encoder's features of its observations
+        (kept for the auxiliary read-out, so the encoder runs once per batch)."""
         with th.no_grad():
             next_q = self.q_net_target(batch.next_observations).max(dim=1).values.reshape(-1, 1)
             target = batch.rewards + (1 - batch.dones) * self.gamma * next_q
-        q = self.q_net(batch.observations)
+        features = self.q_net.extract_features(batch.observations, self.q_net.features_extractor)
+        q = self.q_net.q_net(features)
         taken = q.gather(1, batch.actions.long())
-        return q, F.smooth_l1_loss(taken, target)
+        return q, F.smooth_l1_loss(taken, target), features
 
     def demo_update(self, batch_size: int) -> tuple[th.Tensor, float, float]:
         demos = self.demo_buffer.sample(self.demo_batch_size)
-        q, td_demo = self._losses(demos)
+        q, td_demo, _ = self._losses(demos)
         expert = demos.actions.long()
         margins = th.full_like(q, self.margin).scatter(1, expert, 0.0)
         margin_loss = ((q + margins).max(dim=1).values - q.gather(1, expert)[:, 0]).mean()
         return td_demo + self.margin_weight * margin_loss, td_demo.item(), margin_loss.item()
 
-    def aux_loss(self, batch) -> th.Tensor:
-        """Mean squared error of the encoder's auxiliary read-out on the batch's next frames
-        against the buffer's auxiliary values of those frames (AuxReplayBuffer)."""
-        net = self.q_net
-        features = net.extract_features(batch.next_observations, net.features_extractor)
-        return F.mse_loss(net.features_extractor.aux_head(features), self.replay_buffer.last_aux)
+    def aux_loss(self, features: th.Tensor) -> th.Tensor:
+        """Mean squared error of the encoder's auxiliary read-out of the batch's observations
+        (their features from _losses) against the buffer's values for them (AuxReplayBuffer)."""
+        return F.mse_loss(self.q_net.features_extractor.aux_head(features), self.replay_buffer.last_aux)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         if self.demo_buffer is None and not self.aux_weight:
@@ -134,10 +146,10 @@ class DQNDemo(DQN):
         logs = []
         for _ in range(gradient_steps):
             batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            _, td_agent = self._losses(batch)
+            _, td_agent, features = self._losses(batch)
             loss, log = td_agent, dict(loss=td_agent.item())
             if self.aux_weight:
-                aux = self.aux_loss(batch)
+                aux = self.aux_loss(features)
                 loss, log["aux_loss"] = loss + self.aux_weight * aux, aux.item()
             if self.demo_buffer is not None:
                 demo_loss, log["demo_td_loss"], log["margin_loss"] = self.demo_update(batch_size)

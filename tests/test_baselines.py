@@ -118,8 +118,8 @@ def test_image_dqn_and_ppo(tmp_path):
 
 
 def test_aux_replay_buffer_hands_out_the_sampled_rows_aux_values():
-    """AuxReplayBuffer keeps info[aux_key] of each transition's next state and gives the sampled
-    rows' values with the batch; a missing key is an error that names it."""
+    """AuxReplayBuffer keeps info[aux_key] of each transition and gives the sampled rows' values
+    with the batch; a missing key is an error that names it."""
     import gymnasium as gym
     import torch
 
@@ -130,13 +130,34 @@ def test_aux_replay_buffer_hands_out_the_sampled_rows_aux_values():
     for i in range(30):
         frame = np.full((1, 2, 8, 8), i, dtype=np.uint8)
         buffer.add(frame, frame + 1, np.array([[i % 7]]), np.array([float(i)]), np.array([0.0]),
-                   [{"tool_to_goal_scaled": np.array([i, -i, 2 * i], dtype=np.float32)}])
+                   [{"obs_tool_to_goal_scaled": np.array([i, -i, 2 * i], dtype=np.float32)}])
     batch = buffer.sample(16)
     index = batch.rewards[:, 0]
     assert torch.equal(batch.observations[:, 0, 0, 0].float(), index)
     assert torch.equal(buffer.last_aux, torch.stack([index, -index, 2 * index], dim=1))
-    with pytest.raises(KeyError, match="tool_to_goal_scaled"):
+    with pytest.raises(KeyError, match="obs_tool_to_goal_scaled"):
         buffer.add(frame, frame, np.array([[0]]), np.array([0.0]), np.array([0.0]), [{}])
+
+
+def test_tool_to_goal_info_gives_the_offset_before_and_after_each_step():
+    """ToolToGoalInfo's obs_tool_to_goal_scaled is the offset (g - p) / omega at the frame the
+    action was chosen on: the previous step's (or the reset's) tool_to_goal_scaled."""
+    from dqn_image import ToolToGoalInfo
+    from rlman_ms.learning import make_env
+
+    env = ToolToGoalInfo(make_env("RlmanReachTarget-v1", "state", control_mode="pd_ee_delta_pos"))
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step(env.action_space.sample())
+    _, info = env.reset(seed=3)
+    u = env.unwrapped
+    previous = info["tool_to_goal_scaled"]
+    np.testing.assert_allclose(previous, ((u.goal_pos - u.agent.tcp_pos)[0] / u.workspace_half_size).numpy(), atol=1e-6)
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
+        np.testing.assert_array_equal(info["obs_tool_to_goal_scaled"], previous)
+        assert not np.allclose(info["tool_to_goal_scaled"], previous)  # the tool moved
+        previous = info["tool_to_goal_scaled"]
+    env.close()
 
 
 def test_discrete_reach_expert_ends_on_the_target():
