@@ -176,6 +176,17 @@ def test_discrete_reach_expert_ends_on_the_target():
     env.close()
 
 
+def checkpoint_progress(out, folders):
+    """progress.json of the first of folders (under out) that holds one, or None. The run swaps
+    checkpoint folders by renaming them, so a folder can vanish between a check and a read."""
+    for folder in folders:
+        try:
+            return json.loads((out / folder / "progress.json").read_text())
+        except FileNotFoundError:
+            continue
+    return None
+
+
 @pytest.mark.parametrize("script,total,kill_epoch", [("ddpg_her.py", 800, 3), ("dagger.py", 400, 2)])
 def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     out = tmp_path / "killed"
@@ -185,8 +196,8 @@ def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     deadline = time.time() + 300
     try:
         while time.time() < deadline:
-            p = out / "checkpoint" / "progress.json"
-            if p.is_file() and json.loads(p.read_text())["epoch"] >= kill_epoch:
+            progress = checkpoint_progress(out, ["checkpoint"])
+            if progress is not None and progress["epoch"] >= kill_epoch:
                 break
             time.sleep(0.2)
         else:
@@ -195,7 +206,9 @@ def test_resume_after_kill(tmp_path, script, total, kill_epoch):
         os.killpg(proc.pid, signal.SIGKILL)  # killed mid-run, as a crash would
         proc.wait()
     assert not (out / "summary.json").exists()
-    at_kill = json.loads((out / "checkpoint" / "progress.json").read_text())
+    # a kill between the checkpoint swap's two renames leaves checkpoint.old, which resume takes
+    at_kill = checkpoint_progress(out, ["checkpoint", "checkpoint.old"])
+    assert at_kill is not None, sorted(p.name for p in out.iterdir())
     # without --resume the folder is refused, with it the run continues from the checkpoint
     refused = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert refused.returncode != 0 and "--resume" in refused.stderr
