@@ -190,6 +190,10 @@ class Run:
         self.progress = Progress()
         self._t0 = time.time()
         torch.set_num_threads(max(1, args.threads))
+        # subnormal floats in the weights or activations slow CPU convolutions several-fold (an
+        # image DQN seed ran its updates 6x slower than its siblings); flushing them to zero
+        # changes nothing a float32 network can resolve
+        torch.set_flush_denormal(True)
 
     # ---- envs
     def make_one(self, volume: Optional[str] = None, **kw):
