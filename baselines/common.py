@@ -427,6 +427,9 @@ def train(run: Run, build_model: Callable, load_model: Callable, *, normalize: b
                                 norm_obs_keys=["observation"] if run.kind == "goal" else None)
     if state == "resume":
         model = load_model(run.ckpt / "model.zip", venv)
+        # the saved model holds the TensorBoard folder it was made with: a run folder that was moved
+        # or copied before --resume must log into its own tb/, not recreate the old path
+        model.tensorboard_log = str(run.out / "tb")
         if run.off_policy and (run.ckpt / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(run.ckpt / "replay_buffer.pkl")
         print(f"resumed {run.out} at epoch {run.progress.epoch}, {model.num_timesteps} env steps")

@@ -209,6 +209,11 @@ def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     # a kill between the checkpoint swap's two renames leaves checkpoint.old, which resume takes
     at_kill = checkpoint_progress(out, ["checkpoint", "checkpoint.old"])
     assert at_kill is not None, sorted(p.name for p in out.iterdir())
+    # the killed run's folder is moved before it is resumed: it must carry on in its new place
+    killed, out = out, tmp_path / "moved"
+    killed.rename(out)
+    cmd[cmd.index(str(killed))] = str(out)
+    tb_before = {p.name for p in (out / "tb").rglob("events.out.tfevents*")}
     # without --resume the folder is refused, with it the run continues from the checkpoint
     refused = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert refused.returncode != 0 and "--resume" in refused.stderr
@@ -217,6 +222,9 @@ def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in done.stdout
     rows, summary = check_outputs(out, total)
     assert summary["wall_time_s"] >= at_kill["wall_time_s"]
+    # the resumed part's TensorBoard log is in the moved folder, and nothing was written to the old one
+    assert {p.name for p in (out / "tb").rglob("events.out.tfevents*")} - tb_before
+    assert not killed.exists()
     # a finished run is left alone
     again = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and "finished already" in again.stdout
