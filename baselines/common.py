@@ -197,8 +197,9 @@ class Run:
 
     # ---- envs
     def make_one(self, volume: Optional[str] = None, **kw):
+        # kw overrides the run's env settings (e.g. another randomization for pretraining data)
         env = make_env(self.args.env_id, self.kind, ignore_terminations=True, fine_scale=self.fine_scale,
-                       **env_kwargs(self.args, volume), **self.make_kwargs, **kw)
+                       **{**env_kwargs(self.args, volume), **self.make_kwargs, **kw})
         return self.wrap_env(env) if self.wrap_env else env
 
     def goal_policy_kwargs(self, **kwargs) -> dict:
@@ -347,7 +348,7 @@ class Run:
                        obs_mode=self.args.obs_mode, demos=self.args.demos, env_steps=int(model.num_timesteps),
                        epochs=self.progress.epoch, train_episodes=self.progress.train_episodes,
                        wall_time_s=round(self.wall_time(), 1), final=final, test=final[self.args.eval_volume],
-                       **(extra or {}))
+                       **self.progress.extra, **(extra or {}))
         if self.args.volume != self.args.eval_volume:
             summary["generalisation_gap"] = final[self.args.volume]["success_at_end"] - final[self.args.eval_volume]["success_at_end"]
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))

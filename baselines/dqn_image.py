@@ -23,6 +23,8 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 
 DEMO_SEED_BASE = 500_000  # expert episodes use seeds DEMO_SEED_BASE + 1000 * seed + i: apart from training's and tests'
+AUX_SEED_BASE = 700_000  # the same for the episodes of --aux-pretrain-frames
+AUX_STEPS_PER_EPISODE = 8  # random steps from each random tool start: frames near it, one reset per 8 frames
 
 
 def discrete_expert_action(env) -> int:
@@ -45,11 +47,11 @@ def find_wrapper(env, cls):
 
 class AuxReplayBuffer(ReplayBuffer):
     """SB3's ReplayBuffer that also keeps, for each transition, info[aux_key] (a training-time
-    quantity from the simulator; by default ToolToGoalInfo's tool-to-target offset at the
+    quantity from the simulator; by default ToolToGoalInfo's auxiliary target at the
     transition's observation), and hands the sampled rows' values out as `last_aux` after each
     sample()."""
 
-    def __init__(self, *args, aux_key: str = "obs_tool_to_goal_scaled", aux_dim: int = 3, **kwargs):
+    def __init__(self, *args, aux_key: str = "obs_aux_target", aux_dim: int = 3, **kwargs):
         super().__init__(*args, **kwargs)
         self.aux_key = aux_key
         self.aux = np.zeros((self.buffer_size, self.n_envs, aux_dim), dtype=np.float32)
@@ -69,33 +71,49 @@ class AuxReplayBuffer(ReplayBuffer):
         return super()._get_samples(batch_inds, env)
 
 
+AUX_PARTS = ("offset", "tool", "goal")
+"""What --aux-parts can read out, 3 numbers each: the tool-to-target offset (g - p) / omega, and
+the tool tip's and the target's positions (p - p_home) / omega, the env's normalisation."""
+
+
 class ToolToGoalInfo(gym.Wrapper):
     """Puts the tool-to-target offset over omega, (g - p) / omega, into info: as
     "tool_to_goal_scaled" for the state the step (or reset) returns, and as
-    "obs_tool_to_goal_scaled" for the state the step's action was chosen in. The latter is the
-    auxiliary target of --aux-weight, so the read-out shares the Q-network's forward pass on
-    the batch's observations (training only; the policy never sees it)."""
+    "obs_tool_to_goal_scaled" for the state the step's action was chosen in. "obs_aux_target" is
+    the auxiliary target of --aux-weight for that same state: the `parts` (AUX_PARTS) one after
+    the other, so the read-out shares the Q-network's forward pass on the batch's observations
+    (training only; the policy never sees it)."""
 
     _offset = None
+    _aux = None
 
-    def _tool_to_goal_scaled(self):
+    def __init__(self, env: gym.Env, parts=("offset",)):
+        super().__init__(env)
+        unknown = [part for part in parts if part not in AUX_PARTS]
+        if unknown or not parts:
+            raise ValueError(f"unknown aux parts {unknown or list(parts)}: valid parts are {list(AUX_PARTS)}")
+        self.parts = tuple(parts)
+
+    def _read(self):
         u = self.env.unwrapped
-        offset = (u.goal_pos - u.agent.tcp_pos)[0] / u.workspace_half_size
-        return offset.detach().cpu().numpy().astype(np.float32)
+        tool, goal = u.agent.tcp_pos[0], u.goal_pos[0]
+        values = dict(offset=(goal - tool) / u.workspace_half_size, tool=u.normalize_pos(tool), goal=u.normalize_pos(goal))
+        as_np = lambda t: t.detach().cpu().numpy().astype(np.float32)
+        return as_np(values["offset"]), as_np(th.cat([values[part] for part in self.parts]))
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self._offset = self._tool_to_goal_scaled()
+        self._offset, self._aux = self._read()
         return obs, {**info, "tool_to_goal_scaled": self._offset}
 
     def step(self, action):
         if self._offset is None:
             raise RuntimeError("ToolToGoalInfo.step before reset")
-        before = self._offset
+        offset_before, aux_before = self._offset, self._aux
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self._offset = self._tool_to_goal_scaled()
+        self._offset, self._aux = self._read()
         return obs, reward, terminated, truncated, {**info, "tool_to_goal_scaled": self._offset,
-                                                    "obs_tool_to_goal_scaled": before}
+                                                    "obs_tool_to_goal_scaled": offset_before, "obs_aux_target": aux_before}
 
 
 class DQNDemo(DQN):
@@ -184,6 +202,31 @@ class DQNDemo(DQN):
         self.policy.set_training_mode(False)
         print(f"demo pretraining: {steps} updates, margin loss {first:.4f} -> {margin_loss:.4f}, demo TD loss {td_demo:.4f}")
 
+    def pretrain_aux(self, frames: np.ndarray, targets: np.ndarray, steps: int, seed: int, progress: bool = True) -> None:
+        """steps updates of the auxiliary loss alone on (frames, targets) (collect_aux_frames), batch
+        batch_size: the encoder learns to locate the tool and the target before the first env step,
+        which the TD loss on the first replay frames is slow to start (the read-out's error stayed
+        at 40 mm for 1000-25000 env steps, by seed). The target network is synced after."""
+        from tqdm import tqdm
+
+        if self.q_net.features_extractor.aux_head is None:
+            raise ValueError("pretrain_aux needs an encoder with an aux head (--aux-weight with --cnn keypoints)")
+        generator = th.Generator().manual_seed(seed)
+        targets = th.as_tensor(targets)
+        self.policy.set_training_mode(True)
+        losses = []
+        for _ in tqdm(range(steps), desc="aux pretraining", disable=not progress, mininterval=5):
+            rows = th.randint(0, len(frames), (self.batch_size,), generator=generator)
+            obs = th.as_tensor(frames[rows.numpy()], device=self.device)
+            features = self.q_net.extract_features(obs, self.q_net.features_extractor)
+            loss = F.mse_loss(self.q_net.features_extractor.aux_head(features), targets[rows])
+            self._step(self.aux_weight * loss)
+            losses.append(loss.item())
+        self.q_net_target.load_state_dict(self.q_net.state_dict())
+        self.policy.set_training_mode(False)
+        tail = lambda part: float(np.mean(part)) if part else float("nan")
+        print(f"aux pretraining: {steps} updates on {len(frames)} frames, aux loss {tail(losses[:50]):.4f} -> {tail(losses[-50:]):.4f}")
+
 
 def collect_expert_demos(run, model, episodes: int, seed: int, reward_wrap=None, progress: bool = True):
     """A ReplayBuffer of `episodes` scripted-expert episodes on the run's training env (same
@@ -218,6 +261,35 @@ def collect_expert_demos(run, model, episodes: int, seed: int, reward_wrap=None,
     return buffer
 
 
+def collect_aux_frames(run, frames: int, seed: int, parts, progress: bool = True):
+    """frames training frames (SB3's channels-first layout) and their auxiliary targets
+    (ToolToGoalInfo's parts) for DQNDemo.pretrain_aux: episodes of the run's env with the tool's
+    start randomised too (tool_pos: frames over the whole tool box, not only near p_home), each
+    AUX_STEPS_PER_EPISODE uniformly random discrete steps, seeded from the run's seed. These are
+    simulator steps outside the training budget (--total-steps); the summary records them."""
+    from tqdm import tqdm
+
+    probe = run.make_one()
+    randomization = sorted(set(probe.unwrapped.randomized) | {"tool_pos"})
+    probe.close()
+    env = ToolToGoalInfo(run.make_one(randomization=randomization), parts)
+    rng = np.random.default_rng(AUX_SEED_BASE + seed)
+    images, targets = [], []
+    with tqdm(total=frames, desc="aux frames", unit="frame", disable=not progress, mininterval=5) as bar:
+        episode = 0
+        while len(images) < frames:
+            obs, _ = env.reset(seed=AUX_SEED_BASE + 1000 * seed + episode)
+            episode += 1
+            for _ in range(min(AUX_STEPS_PER_EPISODE, frames - len(images))):
+                next_obs, _, _, _, info = env.step(int(rng.integers(env.action_space.n)))
+                images.append(np.transpose(obs, (2, 0, 1)))
+                targets.append(info["obs_aux_target"])  # the target of the frame the step was taken on
+                obs = next_obs
+                bar.update(1)
+    env.close()
+    return np.stack(images), np.stack(targets)
+
+
 def main(argv=None):
     from rlman_ms.learning import DiscreteStepActions
 
@@ -244,6 +316,11 @@ def main(argv=None):
     p.add_argument("--aux-weight", type=float, default=0.0,
                    help="weight of an auxiliary loss: the encoder's linear read-out predicts the tool-to-target offset "
                         "(over omega) of each frame from the simulator at training time (--cnn keypoints; 0: none)")
+    p.add_argument("--aux-parts", nargs="+", default=["offset"], choices=list(AUX_PARTS),
+                   help="what the auxiliary read-out predicts: the offset, and also the tool tip's and the target's positions")
+    p.add_argument("--aux-pretrain-frames", type=int, default=0,
+                   help="frames from random tool starts for --aux-pretrain-steps (simulator steps outside --total-steps)")
+    p.add_argument("--aux-pretrain-steps", type=int, default=0, help="updates of the auxiliary loss alone before the first env step")
     args = common.finish_args(p.parse_args(argv), "dqn_image")
     if args.num_envs != 1:
         raise SystemExit("dqn_image.py trains one env in-process (--num-envs 1)")
@@ -253,13 +330,17 @@ def main(argv=None):
         raise SystemExit("--demo-pretrain-steps needs --expert-episodes")
     if args.aux_weight and args.cnn != "keypoints":
         raise SystemExit("--aux-weight reads out KeypointFeatures' aux head: use it with --cnn keypoints")
+    if (args.aux_pretrain_frames > 0) != (args.aux_pretrain_steps > 0) or args.aux_pretrain_frames < 0 or args.aux_pretrain_steps < 0:
+        raise SystemExit("--aux-pretrain-frames and --aux-pretrain-steps go together, both positive")
+    if args.aux_pretrain_steps and not args.aux_weight:
+        raise SystemExit("--aux-pretrain-steps trains the auxiliary read-out: it needs --aux-weight")
     def wrap_train_env(env):
         if args.reward_shaping == "progress":
             from rlman_ms.learning import ProgressReward
 
             # the discrete step's length: step_fraction of the env's sigma
             env = ProgressReward(env, args.step_fraction * env.unwrapped.step_size)
-        return ToolToGoalInfo(env) if args.aux_weight else env
+        return ToolToGoalInfo(env, args.aux_parts) if args.aux_weight else env
 
     run = common.Run(args, "image", off_policy=True, wrap_train_env=wrap_train_env,
                      wrap_env=lambda env: DiscreteStepActions(env, args.step_fraction))
@@ -268,8 +349,10 @@ def main(argv=None):
         policy_kwargs = common.image_policy_kwargs(args) | ({} if args.net_arch is None else dict(net_arch=args.net_arch))
         buffer = {}
         if args.aux_weight:
-            policy_kwargs["features_extractor_kwargs"] = dict(aux_dim=3)
-            buffer = dict(replay_buffer_class=AuxReplayBuffer)
+            aux_dim = 3 * len(args.aux_parts)
+            policy_kwargs["features_extractor_kwargs"] = dict(aux_dim=aux_dim)
+            buffer = dict(replay_buffer_class=AuxReplayBuffer,
+                          replay_buffer_kwargs=dict(aux_dim=aux_dim))
         return DQNDemo("CnnPolicy", venv, policy_kwargs=policy_kwargs, **buffer, learning_rate=args.lr, buffer_size=args.buffer_size, batch_size=args.batch_size,
                    learning_starts=args.learning_starts, gamma=args.gamma, train_freq=4, gradient_steps=args.gradient_steps,
                    target_update_interval=args.target_update_interval, exploration_fraction=args.exploration_fraction,
@@ -278,6 +361,12 @@ def main(argv=None):
 
     def attach_demos(model, venv):
         model.aux_weight = args.aux_weight
+        if args.aux_pretrain_steps and model.num_timesteps == 0:  # a fresh run, not a resumed one
+            frames, targets = collect_aux_frames(run, args.aux_pretrain_frames, args.seed, args.aux_parts,
+                                                 progress=not args.no_progress)
+            model.pretrain_aux(frames, targets, args.aux_pretrain_steps, args.seed, progress=not args.no_progress)
+            run.progress.extra["aux_pretrain_frames"] = len(frames)
+            run.write_start_row(model, venv)
         if args.expert_episodes:
             model.demo_buffer = collect_expert_demos(run, model, args.expert_episodes, args.seed, wrap_train_env,
                                                      progress=not args.no_progress)

@@ -96,15 +96,17 @@ def test_image_dqn_and_ppo(tmp_path):
 
     run_script("dqn_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--learning-starts", 50,
                "--views", "two_views", "--reward-shaping", "progress", "--cnn", "keypoints", "--net-arch", 32,
-               "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--out", tmp_path / "dqn", *TINY)
+               "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--aux-parts", "offset", "tool", "goal",
+               "--aux-pretrain-frames", 12, "--aux-pretrain-steps", 3, "--out", tmp_path / "dqn", *TINY)
     rows, _ = check_outputs(tmp_path / "dqn", 200)
     assert read_csv(tmp_path / "dqn" / "metrics.csv")[0]["epoch"] == "0"  # the test after demo pretraining
+    assert json.loads((tmp_path / "dqn" / "summary.json").read_text())["aux_pretrain_frames"] == 12
     # the tests report the env's dense reward (<= 0), not the shaped training reward
     assert all(float(r["return"]) <= 0 for r in rows)
     args, model, _ = common.load_run(tmp_path / "dqn")
     assert args.views == "two_views" and model.observation_space.shape == (2, 64, 64)  # two channels, SB3's C x H x W
     assert type(model.q_net.features_extractor).__name__ == "KeypointFeatures"
-    assert model.q_net.features_extractor.aux_head.out_features == 3 and model.aux_weight == 10
+    assert model.q_net.features_extractor.aux_head.out_features == 9 and model.aux_weight == 10  # 3 parts
     # DAgger on the frames alone (the expert labels from the state): the encoder and the image kind load back
     run_script("dagger.py", "--env-id", "RlmanReachTarget-v1", "--obs-mode", "image", "--views", "two_views", "--cnn", "keypoints",
                "--total-steps", 100, "--learning-starts", 50, "--out", tmp_path / "dagger_img", *TINY)
@@ -130,33 +132,45 @@ def test_aux_replay_buffer_hands_out_the_sampled_rows_aux_values():
     for i in range(30):
         frame = np.full((1, 2, 8, 8), i, dtype=np.uint8)
         buffer.add(frame, frame + 1, np.array([[i % 7]]), np.array([float(i)]), np.array([0.0]),
-                   [{"obs_tool_to_goal_scaled": np.array([i, -i, 2 * i], dtype=np.float32)}])
+                   [{"obs_aux_target": np.array([i, -i, 2 * i], dtype=np.float32)}])
     batch = buffer.sample(16)
     index = batch.rewards[:, 0]
     assert torch.equal(batch.observations[:, 0, 0, 0].float(), index)
     assert torch.equal(buffer.last_aux, torch.stack([index, -index, 2 * index], dim=1))
-    with pytest.raises(KeyError, match="obs_tool_to_goal_scaled"):
+    with pytest.raises(KeyError, match="obs_aux_target"):
         buffer.add(frame, frame, np.array([[0]]), np.array([0.0]), np.array([0.0]), [{}])
 
 
 def test_tool_to_goal_info_gives_the_offset_before_and_after_each_step():
     """ToolToGoalInfo's obs_tool_to_goal_scaled is the offset (g - p) / omega at the frame the
-    action was chosen on: the previous step's (or the reset's) tool_to_goal_scaled."""
+    action was chosen on: the previous step's (or the reset's) tool_to_goal_scaled; its
+    obs_aux_target is, for that same frame, the chosen parts: the offset, then the tool tip's and
+    the target's normalised positions."""
     from dqn_image import ToolToGoalInfo
+    from rlman_ms.geometry import HOME_POS
     from rlman_ms.learning import make_env
 
-    env = ToolToGoalInfo(make_env("RlmanReachTarget-v1", "state", control_mode="pd_ee_delta_pos"))
+    base = make_env("RlmanReachTarget-v1", "state", control_mode="pd_ee_delta_pos", randomization=["tool_pos", "target"])
+    with pytest.raises(ValueError, match="unknown aux parts.*'target'.*valid parts"):
+        ToolToGoalInfo(base, ("offset", "target"))
+    env = ToolToGoalInfo(base, ("offset", "tool", "goal"))
     with pytest.raises(RuntimeError, match="before reset"):
         env.step(env.action_space.sample())
     _, info = env.reset(seed=3)
     u = env.unwrapped
+    omega, home = u.workspace_half_size, np.asarray(HOME_POS)
+    read = lambda: (u.goal_pos[0].numpy(), u.agent.tcp_pos[0].numpy())
+    goal, tool = read()
     previous = info["tool_to_goal_scaled"]
-    np.testing.assert_allclose(previous, ((u.goal_pos - u.agent.tcp_pos)[0] / u.workspace_half_size).numpy(), atol=1e-6)
+    np.testing.assert_allclose(previous, (goal - tool) / omega, atol=1e-6)
     for _ in range(5):
         _, _, _, _, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
         np.testing.assert_array_equal(info["obs_tool_to_goal_scaled"], previous)
+        np.testing.assert_allclose(info["obs_aux_target"], np.concatenate([(goal - tool) / omega, (tool - home) / omega,
+                                                                           (goal - home) / omega]), atol=1e-5)
         assert not np.allclose(info["tool_to_goal_scaled"], previous)  # the tool moved
         previous = info["tool_to_goal_scaled"]
+        goal, tool = read()
     env.close()
 
 
