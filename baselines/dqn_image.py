@@ -205,8 +205,8 @@ class DQNDemo(DQN):
     def pretrain_aux(self, frames: np.ndarray, targets: np.ndarray, steps: int, seed: int, progress: bool = True) -> None:
         """steps updates of the auxiliary loss alone on (frames, targets) (collect_aux_frames), batch
         batch_size: the encoder learns to locate the tool and the target before the first env step,
-        which the TD loss on the first replay frames is slow to start (the read-out's error stayed
-        at 40 mm for 1000-25000 env steps, by seed). The target network is synced after."""
+        which training on the replay frames alone is slow to reach (the read-out's loss took 14 to over
+        35k env steps, by seed, to reach 0.006 in the runs without it). The target network is synced after."""
         from tqdm import tqdm
 
         if self.q_net.features_extractor.aux_head is None:
