@@ -25,6 +25,10 @@ from stable_baselines3.common.buffers import ReplayBuffer
 DEMO_SEED_BASE = 500_000  # expert episodes use seeds DEMO_SEED_BASE + 1000 * seed + i: apart from training's and tests'
 AUX_SEED_BASE = 700_000  # the same for the episodes of --aux-pretrain-frames
 AUX_STEPS_PER_EPISODE = 8  # random steps from each random tool start: frames near it, one reset per 8 frames
+# with --aux-pretrain-expert: 48 steps, enough for a noisy expert walk from a random start (mean L1 distance to the
+# target 10 cm, 40 lattice steps) to come near the target and hover there, where the policy needs the read-out's precision
+AUX_EXPERT_STEPS_PER_EPISODE = 48
+AUX_LOSS_WINDOW = 100  # --aux-pretrain-loss compares the mean loss of the last 100 updates
 
 
 def discrete_expert_action(env) -> int:
@@ -202,11 +206,14 @@ class DQNDemo(DQN):
         self.policy.set_training_mode(False)
         print(f"demo pretraining: {steps} updates, margin loss {first:.4f} -> {margin_loss:.4f}, demo TD loss {td_demo:.4f}")
 
-    def pretrain_aux(self, frames: np.ndarray, targets: np.ndarray, steps: int, seed: int, progress: bool = True) -> None:
-        """steps updates of the auxiliary loss alone on (frames, targets) (collect_aux_frames), batch
+    def pretrain_aux(self, frames: np.ndarray, targets: np.ndarray, steps: int, seed: int, progress: bool = True,
+                     stop_loss: float = 0.0) -> int:
+        """Up to steps updates of the auxiliary loss alone on (frames, targets) (collect_aux_frames), batch
         batch_size: the encoder learns to locate the tool and the target before the first env step,
         which training on the replay frames alone is slow to reach (the read-out's loss took 14 to over
-        35k env steps, by seed, to reach 0.006 in the runs without it). The target network is synced after."""
+        35k env steps, by seed, to reach 0.006 in the runs without it). With stop_loss > 0 it stops once the
+        mean loss of the last AUX_LOSS_WINDOW updates is below stop_loss (a fixed count left the loss at
+        0.0053 to 0.038 by seed). The target network is synced after. Returns the updates run."""
         from tqdm import tqdm
 
         if self.q_net.features_extractor.aux_head is None:
@@ -215,17 +222,26 @@ class DQNDemo(DQN):
         targets = th.as_tensor(targets)
         self.policy.set_training_mode(True)
         losses = []
-        for _ in tqdm(range(steps), desc="aux pretraining", disable=not progress, mininterval=5):
+        tail = lambda part: float(np.mean(part)) if part else float("nan")
+        bar = tqdm(range(steps), desc="aux pretraining", disable=not progress, mininterval=5)
+        for _ in bar:
             rows = th.randint(0, len(frames), (self.batch_size,), generator=generator)
             obs = th.as_tensor(frames[rows.numpy()], device=self.device)
             features = self.q_net.extract_features(obs, self.q_net.features_extractor)
             loss = F.mse_loss(self.q_net.features_extractor.aux_head(features), targets[rows])
             self._step(self.aux_weight * loss)
             losses.append(loss.item())
+            if len(losses) % AUX_LOSS_WINDOW == 0:
+                recent = tail(losses[-AUX_LOSS_WINDOW:])
+                bar.set_postfix(aux_loss=f"{recent:.4f}")
+                if recent < stop_loss:
+                    break
+        bar.close()
         self.q_net_target.load_state_dict(self.q_net.state_dict())
         self.policy.set_training_mode(False)
-        tail = lambda part: float(np.mean(part)) if part else float("nan")
-        print(f"aux pretraining: {steps} updates on {len(frames)} frames, aux loss {tail(losses[:50]):.4f} -> {tail(losses[-50:]):.4f}")
+        print(f"aux pretraining: {len(losses)} updates on {len(frames)} frames, aux loss "
+              f"{tail(losses[:AUX_LOSS_WINDOW]):.4f} -> {tail(losses[-AUX_LOSS_WINDOW:]):.4f}")
+        return len(losses)
 
 
 def collect_expert_demos(run, model, episodes: int, seed: int, reward_wrap=None, progress: bool = True):
@@ -261,18 +277,25 @@ def collect_expert_demos(run, model, episodes: int, seed: int, reward_wrap=None,
     return buffer
 
 
-def collect_aux_frames(run, frames: int, seed: int, parts, progress: bool = True):
+def collect_aux_frames(run, frames: int, seed: int, parts, expert_prob: float = 0.0, progress: bool = True):
     """frames training frames (SB3's channels-first layout) and their auxiliary targets
     (ToolToGoalInfo's parts) for DQNDemo.pretrain_aux: episodes of the run's env with the tool's
     start randomised too (tool_pos: frames over the whole tool box, not only near p_home), each
-    AUX_STEPS_PER_EPISODE uniformly random discrete steps, seeded from the run's seed. These are
-    simulator steps outside the training budget (--total-steps); the summary records them."""
+    AUX_STEPS_PER_EPISODE uniformly random discrete steps, seeded from the run's seed. With
+    expert_prob > 0 each step is the scripted expert's (discrete_expert_action) with that
+    probability, else random, for AUX_EXPERT_STEPS_PER_EPISODE steps: noisy walks that approach the
+    target and hover near it, the frames where success is decided. These are simulator steps
+    outside the training budget (--total-steps); the summary records them."""
     from tqdm import tqdm
+
+    from rlman_ms.learning import DiscreteStepActions
 
     probe = run.make_one()
     randomization = sorted(set(probe.unwrapped.randomized) | {"tool_pos"})
     probe.close()
     env = ToolToGoalInfo(run.make_one(randomization=randomization), parts)
+    actions = find_wrapper(env, DiscreteStepActions)
+    steps_per_episode = AUX_EXPERT_STEPS_PER_EPISODE if expert_prob > 0 else AUX_STEPS_PER_EPISODE
     rng = np.random.default_rng(AUX_SEED_BASE + seed)
     images, targets = [], []
     with tqdm(total=frames, desc="aux frames", unit="frame", disable=not progress, mininterval=5) as bar:
@@ -280,8 +303,10 @@ def collect_aux_frames(run, frames: int, seed: int, parts, progress: bool = True
         while len(images) < frames:
             obs, _ = env.reset(seed=AUX_SEED_BASE + 1000 * seed + episode)
             episode += 1
-            for _ in range(min(AUX_STEPS_PER_EPISODE, frames - len(images))):
-                next_obs, _, _, _, info = env.step(int(rng.integers(env.action_space.n)))
+            for _ in range(min(steps_per_episode, frames - len(images))):
+                expert = rng.random() < expert_prob
+                action = discrete_expert_action(actions) if expert else int(rng.integers(env.action_space.n))
+                next_obs, _, _, _, info = env.step(action)
                 images.append(np.transpose(obs, (2, 0, 1)))
                 targets.append(info["obs_aux_target"])  # the target of the frame the step was taken on
                 obs = next_obs
@@ -320,7 +345,13 @@ def main(argv=None):
                    help="what the auxiliary read-out predicts: the offset, and also the tool tip's and the target's positions")
     p.add_argument("--aux-pretrain-frames", type=int, default=0,
                    help="frames from random tool starts for --aux-pretrain-steps (simulator steps outside --total-steps)")
-    p.add_argument("--aux-pretrain-steps", type=int, default=0, help="updates of the auxiliary loss alone before the first env step")
+    p.add_argument("--aux-pretrain-steps", type=int, default=0,
+                   help="updates of the auxiliary loss alone before the first env step (the most, with --aux-pretrain-loss)")
+    p.add_argument("--aux-pretrain-loss", type=float, default=0.0,
+                   help="stop the aux pretraining once the mean aux loss of the last 100 updates is below this (0: run all steps)")
+    p.add_argument("--aux-pretrain-expert", type=float, default=0.0,
+                   help="probability that a pretraining frame's step is the scripted expert's (0: random steps, 8 per start; "
+                        "> 0: 48-step noisy expert walks that reach the target)")
     args = common.finish_args(p.parse_args(argv), "dqn_image")
     if args.num_envs != 1:
         raise SystemExit("dqn_image.py trains one env in-process (--num-envs 1)")
@@ -332,6 +363,10 @@ def main(argv=None):
         raise SystemExit("--aux-weight reads out KeypointFeatures' aux head: use it with --cnn keypoints")
     if (args.aux_pretrain_frames > 0) != (args.aux_pretrain_steps > 0) or args.aux_pretrain_frames < 0 or args.aux_pretrain_steps < 0:
         raise SystemExit("--aux-pretrain-frames and --aux-pretrain-steps go together, both positive")
+    if (args.aux_pretrain_loss or args.aux_pretrain_expert) and not args.aux_pretrain_steps:
+        raise SystemExit("--aux-pretrain-loss and --aux-pretrain-expert set the aux pretraining: they need --aux-pretrain-steps")
+    if args.aux_pretrain_loss < 0 or not 0.0 <= args.aux_pretrain_expert <= 1.0:
+        raise SystemExit("--aux-pretrain-loss is >= 0 and --aux-pretrain-expert a probability in [0, 1]")
     if args.aux_pretrain_steps and not args.aux_weight:
         raise SystemExit("--aux-pretrain-steps trains the auxiliary read-out: it needs --aux-weight")
     def wrap_train_env(env):
@@ -363,9 +398,10 @@ def main(argv=None):
         model.aux_weight = args.aux_weight
         if args.aux_pretrain_steps and model.num_timesteps == 0:  # a fresh run, not a resumed one
             frames, targets = collect_aux_frames(run, args.aux_pretrain_frames, args.seed, args.aux_parts,
-                                                 progress=not args.no_progress)
-            model.pretrain_aux(frames, targets, args.aux_pretrain_steps, args.seed, progress=not args.no_progress)
-            run.progress.extra["aux_pretrain_frames"] = len(frames)
+                                                 args.aux_pretrain_expert, progress=not args.no_progress)
+            updates = model.pretrain_aux(frames, targets, args.aux_pretrain_steps, args.seed,
+                                         progress=not args.no_progress, stop_loss=args.aux_pretrain_loss)
+            run.progress.extra.update(aux_pretrain_frames=len(frames), aux_pretrain_updates=updates)
             run.write_start_row(model, venv)
         if args.expert_episodes:
             model.demo_buffer = collect_expert_demos(run, model, args.expert_episodes, args.seed, wrap_train_env,

@@ -97,10 +97,13 @@ def test_image_dqn_and_ppo(tmp_path):
     run_script("dqn_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--learning-starts", 50,
                "--views", "two_views", "--reward-shaping", "progress", "--cnn", "keypoints", "--net-arch", 32,
                "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--aux-parts", "offset", "tool", "goal",
-               "--aux-pretrain-frames", 12, "--aux-pretrain-steps", 3, "--out", tmp_path / "dqn", *TINY)
+               "--aux-pretrain-frames", 12, "--aux-pretrain-steps", 150, "--aux-pretrain-loss", 1e6,
+               "--aux-pretrain-expert", 0.5, "--out", tmp_path / "dqn", *TINY)
     rows, _ = check_outputs(tmp_path / "dqn", 200)
     assert read_csv(tmp_path / "dqn" / "metrics.csv")[0]["epoch"] == "0"  # the test after demo pretraining
-    assert json.loads((tmp_path / "dqn" / "summary.json").read_text())["aux_pretrain_frames"] == 12
+    summary = json.loads((tmp_path / "dqn" / "summary.json").read_text())
+    # the loss is under the (huge) stop threshold at the first check, after 100 of the 150 updates
+    assert summary["aux_pretrain_frames"] == 12 and summary["aux_pretrain_updates"] == 100
     # the tests report the env's dense reward (<= 0), not the shaped training reward
     assert all(float(r["return"]) <= 0 for r in rows)
     args, model, _ = common.load_run(tmp_path / "dqn")
@@ -172,6 +175,34 @@ def test_tool_to_goal_info_gives_the_offset_before_and_after_each_step():
         previous = info["tool_to_goal_scaled"]
         goal, tool = read()
     env.close()
+
+
+def test_aux_pretraining_frames_from_expert_walks_approach_the_target(tmp_path):
+    """--aux-pretrain-expert 1: the pretraining frames follow the scripted expert from random tool
+    starts, so within an episode the tool-to-target distance never grows (the expert's step, or
+    stay, leaves the tip nearest the target) and falls by the walk; the frames are the run's
+    observations (two views, channels first) beside their read-out targets. Misused flags are refused."""
+    import common
+    import dqn_image
+    from rlman_ms.learning import DiscreteStepActions
+
+    parse = lambda *flags: common.finish_args(common.build_parser("dqn_image", "", total_steps=100, num_envs=1,
+                                                                  reward_mode="dense", obs_modes=("image",)).parse_args(
+        ["--env-id", "RlmanReachTarget-v1", "--views", "two_views", "--out", str(tmp_path / "run"), *flags, *TINY]), "dqn_image")
+    run = common.Run(parse(), "image", off_policy=True, wrap_env=lambda env: DiscreteStepActions(env, 0.5))
+    walk = dqn_image.AUX_EXPERT_STEPS_PER_EPISODE
+    frames, targets = dqn_image.collect_aux_frames(run, walk + 10, 0, ["offset", "tool"], expert_prob=1.0, progress=False)
+    assert frames.shape == (walk + 10, 2, 64, 64) and frames.dtype == np.uint8 and targets.shape == (walk + 10, 6)
+    dist = np.linalg.norm(targets[:, :3], axis=1)  # / omega
+    for episode in (dist[:walk], dist[walk:]):
+        assert np.all(np.diff(episode) < 0.01)  # never farther by more than 0.5 mm of tracking
+    assert dist[walk - 1] < max(dist[0] - 0.3, 0.06)  # 15 mm nearer, or within 3 mm
+    assert not np.array_equal(frames[0], frames[walk])  # a new start
+    for flags, message in ((["--aux-pretrain-loss", "0.01"], "need --aux-pretrain-steps"),
+                           (["--aux-weight", "1", "--cnn", "keypoints", "--aux-pretrain-frames", "10", "--aux-pretrain-steps", "5",
+                             "--aux-pretrain-expert", "1.5"], "a probability in [0, 1]")):
+        with pytest.raises(SystemExit, match=re.escape(message)):
+            dqn_image.main(["--env-id", "RlmanReachTarget-v1", "--out", str(tmp_path / "bad"), *flags, *TINY])
 
 
 def test_discrete_reach_expert_ends_on_the_target():
