@@ -75,9 +75,34 @@ class AuxReplayBuffer(ReplayBuffer):
         return super()._get_samples(batch_inds, env)
 
 
-AUX_PARTS = ("offset", "tool", "goal")
-"""What --aux-parts can read out, 3 numbers each: the tool-to-target offset (g - p) / omega, and
-the tool tip's and the target's positions (p - p_home) / omega, the env's normalisation."""
+AUX_PARTS = ("offset", "tool", "goal", "pixels")
+"""What --aux-parts can train the encoder on. Read out by its linear aux head, 3 numbers each: the
+tool-to-target offset (g - p) / omega, and the tool tip's and the target's positions
+(p - p_home) / omega, the env's normalisation. "pixels": where the target and the tool tip
+appear in each view's frame (EndoscopeGreyWrapper.frame_coords, 4 numbers per view), which
+supervises the keypoint maps themselves (keypoint_map_kl), not the head."""
+REGRESSED_PARTS = ("offset", "tool", "goal")
+PIXEL_MAP_SIGMA_CELLS = 1.0  # width of the target distribution of keypoint_map_kl, in keypoint-map cells
+
+
+def keypoint_map_kl(log_weights: th.Tensor, coords: th.Tensor) -> th.Tensor:
+    """KL divergence from a Gaussian bump (PIXEL_MAP_SIGMA_CELLS wide) at each view's target and
+    tool-tip frame positions to the spatial softmax of keypoints 0 and 1 of that view
+    (KeypointFeatures.last_log_weights, (B, views, K, h, w)); coords (B, 4 * views) as
+    ToolToGoalInfo's "pixels" part. Unlike a loss on the expected coordinates, its gradient
+    reaches the right cells however little weight the map gives them at first. Points outside
+    a frame are left out of the mean."""
+    batch, views, _, h, w = log_weights.shape
+    points = coords.reshape(batch, views, 2, 2)  # (target, tool) x (column, row), [-1, 1]
+    centres = lambda n: (th.arange(n, dtype=coords.dtype, device=coords.device) + 0.5) / n * 2.0 - 1.0
+    sigma = PIXEL_MAP_SIGMA_CELLS * 2.0 / w
+    bump = lambda cells, at: th.exp(-0.5 * ((cells - at[..., None]) / sigma) ** 2)
+    target = bump(centres(h), points[..., 1])[..., :, None] * bump(centres(w), points[..., 0])[..., None, :]
+    target = (target / target.sum(dim=(-2, -1), keepdim=True).clamp_min(1e-12)).flatten(-2)
+    log_p = log_weights[:, :, :2].flatten(-2)
+    kl = (target * (th.log(target.clamp_min(1e-12)) - log_p)).sum(dim=-1)  # (B, views, 2)
+    inside = (points.abs() <= 1.0).all(dim=-1).to(kl.dtype)
+    return (kl * inside).sum() / inside.sum().clamp_min(1.0)
 
 
 class ToolToGoalInfo(gym.Wrapper):
@@ -96,12 +121,20 @@ class ToolToGoalInfo(gym.Wrapper):
         unknown = [part for part in parts if part not in AUX_PARTS]
         if unknown or not parts:
             raise ValueError(f"unknown aux parts {unknown or list(parts)}: valid parts are {list(AUX_PARTS)}")
-        self.parts = tuple(parts)
+        # the regressed parts first, "pixels" last: DQNDemo.aux_loss splits the target there
+        self.parts = tuple(part for part in AUX_PARTS if part in parts)
+        self.grey = None
+        if "pixels" in self.parts:
+            from rlman_ms.wrappers import EndoscopeGreyWrapper
+
+            self.grey = find_wrapper(env, EndoscopeGreyWrapper)
 
     def _read(self):
         u = self.env.unwrapped
         tool, goal = u.agent.tcp_pos[0], u.goal_pos[0]
         values = dict(offset=(goal - tool) / u.workspace_half_size, tool=u.normalize_pos(tool), goal=u.normalize_pos(goal))
+        if self.grey is not None:
+            values["pixels"] = self.grey.frame_coords(th.stack([goal, tool])[None])[0].flatten()
         as_np = lambda t: t.detach().cpu().numpy().astype(np.float32)
         return as_np(values["offset"]), as_np(th.cat([values[part] for part in self.parts]))
 
@@ -132,6 +165,8 @@ class DQNDemo(DQN):
     margin = 0.8
     margin_weight = 1.0
     aux_weight = 0.0
+    aux_pixel_dims = 0  # trailing numbers of the aux target that are frame positions (the "pixels" part)
+    aux_pixel_weight = 1.0
 
     def _excluded_save_params(self) -> list[str]:
         return super()._excluded_save_params() + ["demo_buffer"]  # re-collected from the seed on load
@@ -155,10 +190,18 @@ class DQNDemo(DQN):
         margin_loss = ((q + margins).max(dim=1).values - q.gather(1, expert)[:, 0]).mean()
         return td_demo + self.margin_weight * margin_loss, td_demo.item(), margin_loss.item()
 
-    def aux_loss(self, features: th.Tensor) -> th.Tensor:
-        """Mean squared error of the encoder's auxiliary read-out of the batch's observations
-        (their features from _losses) against the buffer's values for them (AuxReplayBuffer)."""
-        return F.mse_loss(self.q_net.features_extractor.aux_head(features), self.replay_buffer.last_aux)
+    def aux_loss(self, features: th.Tensor, targets: th.Tensor) -> tuple[th.Tensor, float]:
+        """The auxiliary loss of a batch's observations (their features, from the encoder's last
+        forward pass) against their targets (AuxReplayBuffer's values or pretraining's): the mean
+        squared error of the linear read-out of the regressed parts, plus aux_pixel_weight times
+        keypoint_map_kl of the trailing aux_pixel_dims frame positions. Returns it and the KL."""
+        encoder = self.q_net.features_extractor
+        regressed = targets.shape[1] - self.aux_pixel_dims
+        loss = F.mse_loss(encoder.aux_head(features), targets[:, :regressed]) if regressed else features.new_zeros(())
+        if not self.aux_pixel_dims:
+            return loss, 0.0
+        kl = keypoint_map_kl(encoder.last_log_weights, targets[:, regressed:])
+        return loss + self.aux_pixel_weight * kl, kl.item()
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         if self.demo_buffer is None and not self.aux_weight:
@@ -171,8 +214,10 @@ class DQNDemo(DQN):
             _, td_agent, features = self._losses(batch)
             loss, log = td_agent, dict(loss=td_agent.item())
             if self.aux_weight:
-                aux = self.aux_loss(features)
+                aux, kl = self.aux_loss(features, self.replay_buffer.last_aux)
                 loss, log["aux_loss"] = loss + self.aux_weight * aux, aux.item()
+                if self.aux_pixel_dims:
+                    log["aux_pixel_kl"] = kl
             if self.demo_buffer is not None:
                 demo_loss, log["demo_td_loss"], log["margin_loss"] = self.demo_update(batch_size)
                 loss = loss + demo_loss
@@ -216,8 +261,8 @@ class DQNDemo(DQN):
         0.0053 to 0.038 by seed). The target network is synced after. Returns the updates run."""
         from tqdm import tqdm
 
-        if self.q_net.features_extractor.aux_head is None:
-            raise ValueError("pretrain_aux needs an encoder with an aux head (--aux-weight with --cnn keypoints)")
+        if self.q_net.features_extractor.aux_head is None and not self.aux_pixel_dims:
+            raise ValueError("pretrain_aux needs an encoder with an aux head or pixel targets (--aux-weight with --cnn keypoints)")
         generator = th.Generator().manual_seed(seed)
         targets = th.as_tensor(targets)
         self.policy.set_training_mode(True)
@@ -228,7 +273,7 @@ class DQNDemo(DQN):
             rows = th.randint(0, len(frames), (self.batch_size,), generator=generator)
             obs = th.as_tensor(frames[rows.numpy()], device=self.device)
             features = self.q_net.extract_features(obs, self.q_net.features_extractor)
-            loss = F.mse_loss(self.q_net.features_extractor.aux_head(features), targets[rows])
+            loss, _ = self.aux_loss(features, targets[rows])
             self._step(self.aux_weight * loss)
             losses.append(loss.item())
             if len(losses) % AUX_LOSS_WINDOW == 0:
@@ -342,7 +387,10 @@ def main(argv=None):
                    help="weight of an auxiliary loss: the encoder's linear read-out predicts the tool-to-target offset "
                         "(over omega) of each frame from the simulator at training time (--cnn keypoints; 0: none)")
     p.add_argument("--aux-parts", nargs="+", default=["offset"], choices=list(AUX_PARTS),
-                   help="what the auxiliary read-out predicts: the offset, and also the tool tip's and the target's positions")
+                   help="what the auxiliary loss trains: the read-out of the offset, the tool tip's and the target's "
+                        "positions; pixels: keypoints 0 and 1 of each view's maps put on the target and the tool tip")
+    p.add_argument("--aux-pixel-weight", type=float, default=1.0,
+                   help="weight of the pixels part's KL divergence beside the read-out's squared error")
     p.add_argument("--aux-pretrain-frames", type=int, default=0,
                    help="frames from random tool starts for --aux-pretrain-steps (simulator steps outside --total-steps)")
     p.add_argument("--aux-pretrain-steps", type=int, default=0,
@@ -367,6 +415,8 @@ def main(argv=None):
         raise SystemExit("--aux-pretrain-loss and --aux-pretrain-expert set the aux pretraining: they need --aux-pretrain-steps")
     if args.aux_pretrain_loss < 0 or not 0.0 <= args.aux_pretrain_expert <= 1.0:
         raise SystemExit("--aux-pretrain-loss is >= 0 and --aux-pretrain-expert a probability in [0, 1]")
+    if args.aux_pixel_weight <= 0:
+        raise SystemExit("--aux-pixel-weight is > 0 (leave pixels out of --aux-parts instead)")
     if args.aux_pretrain_steps and not args.aux_weight:
         raise SystemExit("--aux-pretrain-steps trains the auxiliary read-out: it needs --aux-weight")
     def wrap_train_env(env):
@@ -384,18 +434,23 @@ def main(argv=None):
         policy_kwargs = common.image_policy_kwargs(args) | ({} if args.net_arch is None else dict(net_arch=args.net_arch))
         buffer = {}
         if args.aux_weight:
-            aux_dim = 3 * len(args.aux_parts)
-            policy_kwargs["features_extractor_kwargs"] = dict(aux_dim=aux_dim)
+            head_dim = 3 * len([part for part in args.aux_parts if part in REGRESSED_PARTS])
+            policy_kwargs["features_extractor_kwargs"] = dict(aux_dim=head_dim)
             buffer = dict(replay_buffer_class=AuxReplayBuffer,
-                          replay_buffer_kwargs=dict(aux_dim=aux_dim))
+                          replay_buffer_kwargs=dict(aux_dim=head_dim + pixel_dims(venv)))
         return DQNDemo("CnnPolicy", venv, policy_kwargs=policy_kwargs, **buffer, learning_rate=args.lr, buffer_size=args.buffer_size, batch_size=args.batch_size,
                    learning_starts=args.learning_starts, gamma=args.gamma, train_freq=4, gradient_steps=args.gradient_steps,
                    target_update_interval=args.target_update_interval, exploration_fraction=args.exploration_fraction,
                    exploration_final_eps=0.05,
                    tensorboard_log=str(run.out / "tb"), seed=args.seed, device="cpu", verbose=0)
 
+    def pixel_dims(venv) -> int:
+        views = venv.observation_space.shape[-1]  # one grey channel per camera (the venv's frames are H x W x C)
+        return 4 * views if "pixels" in args.aux_parts else 0
+
     def attach_demos(model, venv):
         model.aux_weight = args.aux_weight
+        model.aux_pixel_dims, model.aux_pixel_weight = (pixel_dims(venv) if args.aux_weight else 0), args.aux_pixel_weight
         if args.aux_pretrain_steps and model.num_timesteps == 0:  # a fresh run, not a resumed one
             frames, targets = collect_aux_frames(run, args.aux_pretrain_frames, args.seed, args.aux_parts,
                                                  args.aux_pretrain_expert, progress=not args.no_progress)

@@ -454,7 +454,10 @@ def keypoint_feature_extractor():
             batch, views, height, width = frames.shape
             maps = self.conv(frames.reshape(batch * views, 1, height, width))
             h, w = maps.shape[-2:]
-            weights = torch.softmax(maps.flatten(2) / self.log_temperature.exp(), dim=-1).reshape(-1, self.keypoints, h, w)
+            log_weights = torch.log_softmax(maps.flatten(2) / self.log_temperature.exp(), dim=-1)
+            # kept for a training-time loss on the maps themselves (dqn_image.py's pixels aux part)
+            self.last_log_weights = log_weights.reshape(batch, views, self.keypoints, h, w)
+            weights = log_weights.exp().reshape(-1, self.keypoints, h, w)
             xs = torch.linspace(-1.0, 1.0, w, device=frames.device, dtype=frames.dtype)
             ys = torch.linspace(-1.0, 1.0, h, device=frames.device, dtype=frames.dtype)
             kx = (weights.sum(dim=2) * xs).sum(dim=-1)

@@ -63,3 +63,20 @@ class EndoscopeGreyWrapper(gym.ObservationWrapper):
         if self.include_state:
             return dict(image=image, state=self._state(obs))
         return image
+
+    def frame_coords(self, points: torch.Tensor) -> torch.Tensor:
+        """Where world points (num_envs, N, 3), metres, appear in each camera's grey frame:
+        (num_envs, cameras, N, 2) as (column, row) scaled to [-1, 1] across the frame (-1: left /
+        top edge, 1: right / bottom edge), projected with the cameras' pinhole intrinsics and
+        extrinsics (OpenCV convention). Points outside the view fall outside [-1, 1]."""
+        sensors = self.env.unwrapped.scene.sensors
+        coords = []
+        for camera in self.cameras:
+            params, config = sensors[camera].get_params(), sensors[camera].config
+            extrinsic = params["extrinsic_cv"].to(points)  # world -> camera, (num_envs, 3, 4)
+            in_camera = points @ extrinsic[:, :, :3].transpose(1, 2) + extrinsic[:, None, :, 3]
+            pixels = in_camera @ params["intrinsic_cv"].to(points).transpose(1, 2)
+            pixels = pixels[..., :2] / pixels[..., 2:]  # pixel units of the camera's own image
+            size = torch.tensor([config.width, config.height], dtype=points.dtype, device=points.device)
+            coords.append(pixels / size * 2.0 - 1.0)  # the grey resize keeps the frame's extent
+        return torch.stack(coords, dim=1)

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 import pytest
 
 from rlman_ms.demos.generate import generate
@@ -96,8 +97,8 @@ def test_image_dqn_and_ppo(tmp_path):
 
     run_script("dqn_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--learning-starts", 50,
                "--views", "two_views", "--reward-shaping", "progress", "--cnn", "keypoints", "--net-arch", 32,
-               "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--aux-parts", "offset", "tool", "goal",
-               "--aux-pretrain-frames", 12, "--aux-pretrain-steps", 150, "--aux-pretrain-loss", 1e6,
+               "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--aux-parts", "offset", "tool", "goal", "pixels",
+               "--aux-pixel-weight", 0.5, "--aux-pretrain-frames", 12, "--aux-pretrain-steps", 150, "--aux-pretrain-loss", 1e6,
                "--aux-pretrain-expert", 0.5, "--out", tmp_path / "dqn", *TINY)
     rows, _ = check_outputs(tmp_path / "dqn", 200)
     assert read_csv(tmp_path / "dqn" / "metrics.csv")[0]["epoch"] == "0"  # the test after demo pretraining
@@ -109,7 +110,9 @@ def test_image_dqn_and_ppo(tmp_path):
     args, model, _ = common.load_run(tmp_path / "dqn")
     assert args.views == "two_views" and model.observation_space.shape == (2, 64, 64)  # two channels, SB3's C x H x W
     assert type(model.q_net.features_extractor).__name__ == "KeypointFeatures"
-    assert model.q_net.features_extractor.aux_head.out_features == 9 and model.aux_weight == 10  # 3 parts
+    assert model.q_net.features_extractor.aux_head.out_features == 9 and model.aux_weight == 10  # 3 regressed parts
+    assert (model.aux_pixel_dims, model.aux_pixel_weight) == (8, 0.5)  # 2 views x (target, tool) x (column, row)
+    assert model.replay_buffer.aux.shape[-1] == 9 + 8
     # DAgger on the frames alone (the expert labels from the state): the encoder and the image kind load back
     run_script("dagger.py", "--env-id", "RlmanReachTarget-v1", "--obs-mode", "image", "--views", "two_views", "--cnn", "keypoints",
                "--total-steps", 100, "--learning-starts", 50, "--out", tmp_path / "dagger_img", *TINY)
@@ -174,6 +177,69 @@ def test_tool_to_goal_info_gives_the_offset_before_and_after_each_step():
         assert not np.allclose(info["tool_to_goal_scaled"], previous)  # the tool moved
         previous = info["tool_to_goal_scaled"]
         goal, tool = read()
+    env.close()
+
+
+def test_keypoint_map_kl_is_zero_on_the_bump_and_pulls_an_unweighted_cell():
+    """keypoint_map_kl: zero where keypoints 0 and 1 of each view are the Gaussian bumps at their
+    points, positive elsewhere; its gradient raises the target's cell even where the map gives
+    that cell almost no weight (which a loss on the expected coordinates barely does); points
+    outside the frame are left out."""
+    from dqn_image import PIXEL_MAP_SIGMA_CELLS, keypoint_map_kl
+
+    h = w = 8
+    centres = (torch.arange(w, dtype=torch.float64) + 0.5) / w * 2 - 1
+    coords = torch.tensor([[centres[2], centres[5], centres[6], centres[1], centres[0], centres[0], centres[7], centres[3]]],
+                          dtype=torch.float64)  # (1, 2 views x (target, tool) x (column, row))
+    sigma = PIXEL_MAP_SIGMA_CELLS * 2 / w
+
+    def bump(column, row):
+        g = torch.exp(-0.5 * (((centres[None, :] - column) / sigma) ** 2 + ((centres[:, None] - row) / sigma) ** 2))
+        return (g / g.sum()).log()
+
+    points = coords.reshape(2, 2, 2)
+    exact = torch.stack([torch.stack([bump(*points[v, k]) for k in range(2)] + [torch.zeros(h, w)]) for v in range(2)])[None]
+    assert float(keypoint_map_kl(exact, coords)) == pytest.approx(0.0, abs=1e-9)  # the third keypoint is free
+
+    logits = torch.zeros(1, 2, 3, h, w, dtype=torch.float64)
+    logits[0, :, :2, 0, 0] = 12.0  # every supervised map sure of the wrong corner: the right cells weigh ~6e-6
+    logits.requires_grad_(True)
+    log_weights = torch.log_softmax(logits.flatten(-2), dim=-1).reshape(logits.shape)
+    loss = keypoint_map_kl(log_weights, coords)
+    loss.backward()
+    assert float(loss) > 5.0
+    # view 0's target sits at cell (row 5, column 2): its logit's gradient is about minus its bump weight (0.16) over 4 maps
+    assert float(logits.grad[0, 0, 0, 5, 2]) < -0.03
+    assert float(logits.grad[0, :, 2].abs().max()) == 0.0
+
+    outside = coords.clone()
+    outside[0, 0] = 1.5  # view 0's target beyond the right edge
+    wrong = exact.clone()
+    wrong[0, 0, 0] = torch.full((h, w), -torch.log(torch.tensor(h * w, dtype=torch.float64)))
+    assert float(keypoint_map_kl(wrong, coords)) > 0.1
+    assert float(keypoint_map_kl(wrong, outside)) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_tool_to_goal_info_pixels_part_is_where_the_frames_show_target_and_tool():
+    """--aux-parts ... pixels: obs_aux_target ends with the frame positions of the target and the
+    tool tip in each view (EndoscopeGreyWrapper.frame_coords) of the frame the step was chosen
+    on, after the regressed parts whatever the order asked for."""
+    from dqn_image import ToolToGoalInfo
+    from rlman_ms.learning import DiscreteStepActions, make_env
+
+    base = DiscreteStepActions(make_env("RlmanReachTarget-v1", "image", views="two_views", randomization=["tool_pos", "target"]), 0.5)
+    env = ToolToGoalInfo(base, ("pixels", "offset"))
+    assert env.parts == ("offset", "pixels")
+    grey = env.grey
+    u = env.unwrapped
+    env.reset(seed=1)
+    for _ in range(3):
+        expected = grey.frame_coords(torch.stack([u.goal_pos, u.agent.tcp_pos], dim=1))[0].flatten().numpy()
+        offset = ((u.goal_pos - u.agent.tcp_pos) / u.workspace_half_size)[0].numpy()
+        _, _, _, _, info = env.step(0)
+        assert info["obs_aux_target"].shape == (3 + 8,)
+        np.testing.assert_allclose(info["obs_aux_target"], np.concatenate([offset, expected]), atol=1e-5)
+        assert np.all(np.abs(expected) < 1.0)
     env.close()
 
 

@@ -109,3 +109,36 @@ def test_reach_target_two_views_see_tool_and_target_and_show_depth():
         changed += int((frame(target + 0.003 * ray) - base)[..., 1].abs().max() > 0)  # the side channel
     image.close()
     assert changed == 10
+
+
+def test_frame_coords_put_the_target_where_the_frames_show_it():
+    """EndoscopeGreyWrapper.frame_coords: the target's projected centre, in each two_views
+    camera's [-1, 1] frame coordinates, lies within a pixel of the centroid of the target's
+    segmented pixels over random targets where the tool does not hide part of it, for a batch of
+    points at once (target and tool tip)."""
+    base = make("RlmanReachTarget-v1", obs_mode="rgb+segmentation", views="two_views", randomization=["tool_pos", "target"])
+    env = EndoscopeGreyWrapper(base, camera=None)
+    u = base.unwrapped
+    target_id = next(i for i, obj in u.segmentation_id_map.items() if obj.name == "target")
+    scenery = torch.tensor([0, target_id] + [i for i, obj in u.segmentation_id_map.items() if obj.name == "table"])
+    checked = 0
+    for seed in range(10):
+        env.reset(seed=seed)
+        raw = u.get_obs(u.get_info())
+        coords = env.frame_coords(torch.stack([u.goal_pos, u.agent.tcp_pos], dim=1))
+        assert coords.shape == (1, 2, 2, 2)
+        for view, camera in enumerate(env.cameras):
+            seg = raw["sensor_data"][camera]["segmentation"][0, ..., 0]
+            rows, cols = torch.nonzero(seg == target_id, as_tuple=True)
+            height, width = seg.shape
+            near = seg[max(int(rows.min()) - 3, 0):int(rows.max()) + 4, max(int(cols.min()) - 3, 0):int(cols.max()) + 4] \
+                if len(rows) else seg
+            if not torch.isin(near, scenery).all():
+                continue  # the tool is in front of the target or next to it: the centroid would be off
+            checked += 1
+            centroid = torch.stack([(cols.double().mean() + 0.5) / width, (rows.double().mean() + 0.5) / height]) * 2 - 1
+            pixel = 2.0 / torch.tensor([width, height], dtype=torch.double)
+            assert torch.all((coords[0, view, 0].double() - centroid).abs() < pixel), (seed, camera, coords, centroid)
+            assert bool(torch.all(coords[0, view, 1].abs() < 1.0)), (seed, camera)  # the tool tip is in frame
+    env.close()
+    assert checked >= 10  # of the 20 views
