@@ -396,10 +396,12 @@ def main(argv=None):
     p.add_argument("--aux-pretrain-steps", type=int, default=0,
                    help="updates of the auxiliary loss alone before the first env step (the most, with --aux-pretrain-loss)")
     p.add_argument("--aux-pretrain-loss", type=float, default=0.0,
-                   help="stop the aux pretraining once the mean aux loss of the last 100 updates is below this (0: run all steps)")
+                   help=f"stop the aux pretraining once the mean aux loss of the last {AUX_LOSS_WINDOW} updates is below this "
+                        "(0: run all steps)")
     p.add_argument("--aux-pretrain-expert", type=float, default=0.0,
-                   help="probability that a pretraining frame's step is the scripted expert's (0: random steps, 8 per start; "
-                        "> 0: 48-step noisy expert walks that reach the target)")
+                   help=f"probability that a pretraining frame's step is the scripted expert's (0: random steps, "
+                        f"{AUX_STEPS_PER_EPISODE} per start; > 0: {AUX_EXPERT_STEPS_PER_EPISODE}-step noisy expert walks "
+                        "that reach the target)")
     args = common.finish_args(p.parse_args(argv), "dqn_image")
     if args.num_envs != 1:
         raise SystemExit("dqn_image.py trains one env in-process (--num-envs 1)")
