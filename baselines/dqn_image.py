@@ -75,13 +75,13 @@ class AuxReplayBuffer(ReplayBuffer):
         return super()._get_samples(batch_inds, env)
 
 
-AUX_PARTS = ("offset", "tool", "goal", "pixels")
+REGRESSED_PARTS = ("offset", "tool", "goal")  # the parts the linear aux head reads out
+AUX_PARTS = REGRESSED_PARTS + ("pixels",)
 """What --aux-parts can train the encoder on. Read out by its linear aux head, 3 numbers each: the
 tool-to-target offset (g - p) / omega, and the tool tip's and the target's positions
 (p - p_home) / omega, the env's normalisation. "pixels": where the target and the tool tip
 appear in each view's frame (EndoscopeGreyWrapper.frame_coords, 4 numbers per view), which
 supervises the keypoint maps themselves (keypoint_map_kl), not the head."""
-REGRESSED_PARTS = ("offset", "tool", "goal")
 PIXEL_MAP_SIGMA_CELLS = 1.0  # width of the target distribution of keypoint_map_kl, in keypoint-map cells
 
 
