@@ -65,6 +65,10 @@ def build_parser(algo: str, description: str, *, total_steps: int, num_envs: int
                        help="image encoder: SB3's NatureCNN, or rlman_ms.learning.KeypointFeatures (a spatial softmax per view)")
     p.add_argument("--out", default=None, help=f"output folder (default runs/<env>/{algo}/seed<seed>)")
     p.add_argument("--resume", action="store_true", help="continue from --out's checkpoint if there is one")
+    p.add_argument("--continue-from", default=None, metavar="RUN_DIR",
+                   help="a finished run of the same flags: train its final model (weights, optimiser, step count) on to "
+                        "--total-steps in --out, after its metrics.csv rows; an off-policy run starts a new replay buffer, "
+                        "filled by --learning-starts random steps as at a fresh start")
     p.add_argument("--epoch-episodes", type=int, default=50)
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--final-eval-episodes", type=int, default=100)
@@ -87,7 +91,34 @@ def finish_args(args, algo: str):
         args.randomization = [v.strip() for v in args.randomization.split(",") if v.strip()]
     if args.total_steps <= 0 or args.epoch_episodes <= 0 or args.eval_episodes <= 0:
         raise SystemExit("--total-steps, --epoch-episodes and --eval-episodes must be positive")
+    if getattr(args, "continue_from", None):
+        check_continue_from(args)
     return args
+
+
+# flags a continued run may change: where it writes, how long it trains, its label, how it shows progress
+CONTINUE_FREE_FLAGS = {"out", "resume", "total_steps", "tag", "algo", "no_progress", "threads", "continue_from"}
+
+
+def check_continue_from(args):
+    """--continue-from's run must be finished, shorter than --total-steps and trained with the same flags."""
+    src = Path(args.continue_from)
+    missing = [name for name in ("summary.json", "final_model.zip", "args.json", "metrics.csv") if not (src / name).is_file()]
+    if missing:
+        raise SystemExit(f"--continue-from {src}: not a finished run (no {', '.join(missing)})")
+    if src.resolve() == Path(args.out).resolve():
+        raise SystemExit("--continue-from and --out are the same folder: continue into a new --out")
+    steps = json.loads((src / "summary.json").read_text())["env_steps"]
+    if args.total_steps <= steps:
+        raise SystemExit(f"--continue-from {src} trained {steps} env steps already: --total-steps must be more")
+    src_args = json.loads((src / "args.json").read_text())
+    ours = json.loads(json.dumps(vars(args), default=str))
+    differ = sorted(k for k in src_args if k not in CONTINUE_FREE_FLAGS and ours.get(k) != src_args[k])
+    if src_args.get("algo", "").split("+")[0] != args.algo.split("+")[0]:
+        differ.insert(0, "algorithm")
+    if differ:
+        raise SystemExit(f"--continue-from {src} was trained with other settings: " +
+                         ", ".join(f"{k} ({src_args.get(k, src_args.get('algo'))!r}, here {ours.get(k, args.algo)!r})" for k in differ))
 
 
 def image_policy_kwargs(args) -> dict:
@@ -163,6 +194,11 @@ def summarise(rows: list[dict]) -> dict:
 
 
 # --------------------------------------------------------------------------- the run
+# summary.json's keys that every run writes (Run.finish); the others are the run's extras
+SUMMARY_FIELDS = {"env_id", "algo", "seed", "randomization", "volume", "eval_volume", "reward_mode", "obs_mode", "demos",
+                  "env_steps", "epochs", "train_episodes", "wall_time_s", "final", "test", "generalisation_gap"}
+
+
 @dataclass
 class Progress:
     """Counters saved with each checkpoint."""
@@ -250,6 +286,19 @@ class Run:
         torch.set_rng_state(rng["torch"])
         # metrics.csv may hold rows written after the checkpoint: drop them
         self._rewrite_csv(self.progress.epoch)
+
+    def take_over(self, src: Path):
+        """A --continue-from start: the finished run's counters, extras, metrics.csv and TensorBoard
+        log become this run's first part."""
+        summary = json.loads((src / "summary.json").read_text())
+        extra = {k: v for k, v in summary.items() if k not in SUMMARY_FIELDS}
+        extra.update(continued_from=str(src.resolve()), continued_at_steps=summary["env_steps"])
+        self.progress = Progress(epoch=summary["epochs"], train_episodes=summary["train_episodes"],
+                                 wall_time_s=summary["wall_time_s"], finished_steps=summary["env_steps"], extra=extra)
+        shutil.copyfile(src / "metrics.csv", self.out / "metrics.csv")
+        self._rewrite_csv(self.progress.epoch)
+        if (src / "tb").is_dir():
+            shutil.copytree(src / "tb", self.out / "tb", dirs_exist_ok=True)
 
     def wall_time(self) -> float:
         return self.progress.wall_time_s + (time.time() - self._t0)
@@ -343,6 +392,7 @@ class Run:
             w = csv.DictWriter(f, fieldnames=list(all_rows[0]))
             w.writeheader()
             w.writerows(all_rows)
+        # keep SUMMARY_FIELDS in step with these keys
         summary = dict(env_id=self.args.env_id, algo=self.args.algo, seed=self.args.seed, randomization=self.args.randomization,
                        volume=self.args.volume, eval_volume=self.args.eval_volume, reward_mode=self.args.reward_mode,
                        obs_mode=self.args.obs_mode, demos=self.args.demos, env_steps=int(model.num_timesteps),
@@ -411,10 +461,13 @@ def train(run: Run, build_model: Callable, load_model: Callable, *, normalize: b
     if state == "finished":
         print(f"{run.out}: finished already (summary.json)")
         return json.loads((run.out / "summary.json").read_text())
+    src = Path(args.continue_from) if state is None and getattr(args, "continue_from", None) else None
     if state is None:
         random.seed(args.seed)
         np.random.seed(args.seed)
         torch.manual_seed(args.seed)
+        if src is not None:
+            run.take_over(src)
     else:
         run.load_progress()
     # a resumed run's training envs start from new seeds: the episode in flight is not restored
@@ -422,6 +475,8 @@ def train(run: Run, build_model: Callable, load_model: Callable, *, normalize: b
     if normalize:
         if state == "resume" and (run.ckpt / "vecnormalize.pkl").is_file():
             venv = VecNormalize.load(str(run.ckpt / "vecnormalize.pkl"), venv)
+        elif src is not None and (src / "final_vecnormalize.pkl").is_file():
+            venv = VecNormalize.load(str(src / "final_vecnormalize.pkl"), venv)
         else:
             # goal points are scaled by the policy's GoalFeatures instead (see rlman_ms.learning)
             venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0,
@@ -434,6 +489,13 @@ def train(run: Run, build_model: Callable, load_model: Callable, *, normalize: b
         if run.off_policy and (run.ckpt / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(run.ckpt / "replay_buffer.pkl")
         print(f"resumed {run.out} at epoch {run.progress.epoch}, {model.num_timesteps} env steps")
+    elif src is not None:
+        model = load_model(src / "final_model.zip", venv)
+        model.tensorboard_log = str(run.out / "tb")
+        if run.off_policy:
+            # the replay buffer was not kept with the finished run: fill a new one before the updates go on
+            model.learning_starts = model.num_timesteps + model.learning_starts
+        print(f"continuing {src} at epoch {run.progress.epoch}, {model.num_timesteps} env steps, in {run.out}")
     else:
         model = build_model(venv)
     if after_build is not None:

@@ -468,8 +468,13 @@ def main(argv=None):
                 model.pretrain_on_demos(args.demo_pretrain_steps, progress=not args.no_progress)
                 run.write_start_row(model, venv)
 
-    return common.train(run, build, lambda path, venv: DQNDemo.load(path, env=venv, device="cpu"), normalize=False,
-                        after_build=attach_demos)
+    def load(path, venv):
+        # the saved model holds its replay buffer's class pickled by value (it was __main__'s): a buffer
+        # built from that copy cannot be pickled into the next checkpoint, so build it from this module's
+        custom = dict(replay_buffer_class=AuxReplayBuffer) if args.aux_weight else None
+        return DQNDemo.load(path, env=venv, device="cpu", custom_objects=custom)
+
+    return common.train(run, build, load, normalize=False, after_build=attach_demos)
 
 
 if __name__ == "__main__":

@@ -341,6 +341,36 @@ def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     assert again.returncode == 0 and "finished already" in again.stdout
 
 
+def test_continue_a_finished_run_to_more_steps(tmp_path):
+    """--continue-from trains a finished run's final model on in a new folder: its epochs first,
+    then new ones to --total-steps; a run of other flags, an unfinished one or too few steps are refused."""
+    flags = ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 50, "--views", "two_views", "--cnn", "keypoints",
+             "--net-arch", 32, "--aux-weight", 10, "--aux-parts", "offset", "pixels", *TINY]
+    run_script("dqn_image.py", *flags, "--total-steps", 200, "--out", tmp_path / "first")
+    first_rows, first = check_outputs(tmp_path / "first", 200)
+    done = run_script("dqn_image.py", *flags, "--total-steps", 400, "--tag", "longer", "--continue-from", tmp_path / "first",
+                      "--out", tmp_path / "longer")
+    assert f"continuing {tmp_path / 'first'} at epoch 2, 200 env steps" in done.stdout
+    rows, summary = check_outputs(tmp_path / "longer", 400)
+    assert rows[:2] == first_rows  # the first run's epochs, then the new ones
+    assert summary["algo"] == "dqn_image+longer" and summary["continued_at_steps"] == 200
+    assert summary["continued_from"] == str((tmp_path / "first").resolve()) and summary["wall_time_s"] > first["wall_time_s"]
+    import common
+
+    _, model, _ = common.load_run(tmp_path / "longer")
+    assert model.learning_starts == 250  # a new replay buffer, refilled for --learning-starts steps after step 200
+    assert model.replay_buffer is None or model.replay_buffer.size() <= 200  # not the first run's buffer
+    for extra, message in [(["--gamma", 0.5, "--total-steps", 400], "gamma (0.95, here 0.5)"),
+                           (["--total-steps", 200], "trained 200 env steps already"),
+                           (["--total-steps", 400, "--continue-from", tmp_path / "nothing"], "not a finished run")]:
+        cmd = [*flags, "--out", tmp_path / "refused", *extra]
+        if "--continue-from" not in cmd:
+            cmd += ["--continue-from", tmp_path / "first"]
+        proc = run_script("dqn_image.py", *cmd, check=False)
+        assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+        assert not (tmp_path / "refused").exists()
+
+
 def test_sweep_evaluate_and_plot(tmp_path):
     root = tmp_path / "runs"
     base = [sys.executable, str(BASELINES / "sweep.py"), "--env-ids", "RlmanReachTarget-v1", "--algos", "ddpg_her",
