@@ -96,8 +96,8 @@ def finish_args(args, algo: str):
     return args
 
 
-# flags a continued run may change: where it writes, how long it trains, its label, how it shows progress
-CONTINUE_FREE_FLAGS = {"out", "resume", "total_steps", "tag", "algo", "no_progress", "threads", "continue_from"}
+# flags a resumed or continued run may change: where it writes, how long it trains, its label, how it shows progress
+RUN_FREE_FLAGS = {"out", "resume", "total_steps", "tag", "algo", "no_progress", "threads", "continue_from"}
 
 
 def check_continue_from(args):
@@ -111,14 +111,20 @@ def check_continue_from(args):
     steps = json.loads((src / "summary.json").read_text())["env_steps"]
     if args.total_steps <= steps:
         raise SystemExit(f"--continue-from {src} trained {steps} env steps already: --total-steps must be more")
-    src_args = json.loads((src / "args.json").read_text())
-    ours = json.loads(json.dumps(vars(args), default=str))
-    differ = sorted(k for k in src_args if k not in CONTINUE_FREE_FLAGS and ours.get(k) != src_args[k])
-    if src_args.get("algo", "").split("+")[0] != args.algo.split("+")[0]:
-        differ.insert(0, "algorithm")
+    differ = flags_differ(args, json.loads((src / "args.json").read_text()))
     if differ:
-        raise SystemExit(f"--continue-from {src} was trained with other settings: " +
-                         ", ".join(f"{k} ({src_args.get(k, src_args.get('algo'))!r}, here {ours.get(k, args.algo)!r})" for k in differ))
+        raise SystemExit(f"--continue-from {src} was trained with other settings: {differ}")
+
+
+def flags_differ(args, saved: dict) -> str:
+    """The settings of args that differ from a run's saved args.json (those a run may change left out),
+    as 'name (saved, here new)' text; empty if none. Flags newer than the saved run are not compared."""
+    ours = json.loads(json.dumps(vars(args), default=str))
+    names = sorted(k for k in saved if k not in RUN_FREE_FLAGS and ours.get(k) != saved[k])
+    text = [f"{k} ({saved[k]!r}, here {ours.get(k)!r})" for k in names]
+    if saved.get("algo", "").split("+")[0] != args.algo.split("+")[0]:
+        text.insert(0, f"algorithm ({saved['algo']!r}, here {args.algo!r})")
+    return ", ".join(text)
 
 
 def image_policy_kwargs(args) -> dict:
@@ -267,6 +273,10 @@ class Run:
             if (cand / "progress.json").is_file():
                 if not self.args.resume:
                     raise SystemExit(f"{self.out} holds an unfinished run; pass --resume to continue it or choose another --out")
+                if (self.out / "args.json").is_file():
+                    differ = flags_differ(self.args, json.loads((self.out / "args.json").read_text()))
+                    if differ:
+                        raise SystemExit(f"{self.out} was started with other settings; resume it with its own: {differ}")
                 if cand != self.ckpt:
                     shutil.rmtree(self.ckpt, ignore_errors=True)
                     cand.rename(self.ckpt)

@@ -328,6 +328,10 @@ def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     # without --resume the folder is refused, with it the run continues from the checkpoint
     refused = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert refused.returncode != 0 and "--resume" in refused.stderr
+    # nor is a resume with other settings than the run's own
+    other = [("99" if a == "100" else a) for a in cmd]
+    refused = subprocess.run(other + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert refused.returncode != 0 and "learning_starts (100, here 99)" in refused.stderr, refused.stderr[-2000:]
     done = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=400)
     assert done.returncode == 0, done.stderr[-3000:]
     assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in done.stdout
