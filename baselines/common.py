@@ -91,7 +91,7 @@ def finish_args(args, algo: str):
         args.randomization = [v.strip() for v in args.randomization.split(",") if v.strip()]
     if args.total_steps <= 0 or args.epoch_episodes <= 0 or args.eval_episodes <= 0:
         raise SystemExit("--total-steps, --epoch-episodes and --eval-episodes must be positive")
-    if getattr(args, "continue_from", None):
+    if args.continue_from:
         check_continue_from(args)
     return args
 
@@ -306,7 +306,6 @@ class Run:
         self.progress = Progress(epoch=summary["epochs"], train_episodes=summary["train_episodes"],
                                  wall_time_s=summary["wall_time_s"], finished_steps=summary["env_steps"], extra=extra)
         shutil.copyfile(src / "metrics.csv", self.out / "metrics.csv")
-        self._rewrite_csv(self.progress.epoch)
         if (src / "tb").is_dir():
             shutil.copytree(src / "tb", self.out / "tb", dirs_exist_ok=True)
 
@@ -402,7 +401,7 @@ class Run:
             w = csv.DictWriter(f, fieldnames=list(all_rows[0]))
             w.writeheader()
             w.writerows(all_rows)
-        # keep SUMMARY_FIELDS in step with these keys
+        # keep SUMMARY_FIELDS in step with these keys (test_continue_a_finished_run_to_more_steps checks it)
         summary = dict(env_id=self.args.env_id, algo=self.args.algo, seed=self.args.seed, randomization=self.args.randomization,
                        volume=self.args.volume, eval_volume=self.args.eval_volume, reward_mode=self.args.reward_mode,
                        obs_mode=self.args.obs_mode, demos=self.args.demos, env_steps=int(model.num_timesteps),
@@ -471,7 +470,7 @@ def train(run: Run, build_model: Callable, load_model: Callable, *, normalize: b
     if state == "finished":
         print(f"{run.out}: finished already (summary.json)")
         return json.loads((run.out / "summary.json").read_text())
-    src = Path(args.continue_from) if state is None and getattr(args, "continue_from", None) else None
+    src = Path(args.continue_from) if state is None and args.continue_from else None
     if state is None:
         random.seed(args.seed)
         np.random.seed(args.seed)

@@ -352,6 +352,10 @@ def test_continue_a_finished_run_to_more_steps(tmp_path):
              "--net-arch", 32, "--aux-weight", 10, "--aux-parts", "offset", "pixels", *TINY]
     run_script("dqn_image.py", *flags, "--total-steps", 200, "--out", tmp_path / "first")
     first_rows, first = check_outputs(tmp_path / "first", 200)
+    import common
+
+    # a run without extras writes exactly the summary keys take_over leaves out of the extras
+    assert set(first) | {"generalisation_gap"} == common.SUMMARY_FIELDS
     done = run_script("dqn_image.py", *flags, "--total-steps", 400, "--tag", "longer", "--continue-from", tmp_path / "first",
                       "--out", tmp_path / "longer")
     assert f"continuing {tmp_path / 'first'} at epoch 2, 200 env steps" in done.stdout
@@ -359,8 +363,6 @@ def test_continue_a_finished_run_to_more_steps(tmp_path):
     assert rows[:2] == first_rows  # the first run's epochs, then the new ones
     assert summary["algo"] == "dqn_image+longer" and summary["continued_at_steps"] == 200
     assert summary["continued_from"] == str((tmp_path / "first").resolve()) and summary["wall_time_s"] > first["wall_time_s"]
-    import common
-
     _, model, _ = common.load_run(tmp_path / "longer")
     assert model.learning_starts == 250  # a new replay buffer, refilled for --learning-starts steps after step 200
     assert model.replay_buffer is None or model.replay_buffer.size() <= 200  # not the first run's buffer
