@@ -502,8 +502,9 @@ def train(run: Run, build_model: Callable, load_model: Callable, *, normalize: b
         model = load_model(src / "final_model.zip", venv)
         model.tensorboard_log = str(run.out / "tb")
         if run.off_policy:
-            # the replay buffer was not kept with the finished run: fill a new one before the updates go on
-            model.learning_starts = model.num_timesteps + model.learning_starts
+            # the replay buffer was not kept with the finished run: fill a new one before the updates go on.
+            # From --learning-starts, not the saved value: a continued run's model holds its own shifted one.
+            model.learning_starts = model.num_timesteps + args.learning_starts
         print(f"continuing {src} at epoch {run.progress.epoch}, {model.num_timesteps} env steps, in {run.out}")
     else:
         model = build_model(venv)

@@ -1,6 +1,7 @@
 """Each baseline script runs for a few hundred steps and writes its outputs; --resume continues
 a killed run; evaluate, sweep (local pool and Ray) and plot work on the results."""
 import csv
+import importlib
 import json
 import os
 import re
@@ -299,7 +300,7 @@ def checkpoint_progress(out, folders):
 
 
 @pytest.mark.parametrize("script,total,kill_epoch", [("ddpg_her.py", 800, 3), ("dagger.py", 400, 2)])
-def test_resume_after_kill(tmp_path, script, total, kill_epoch):
+def test_resume_after_kill(tmp_path, capsys, script, total, kill_epoch):
     out = tmp_path / "killed"
     cmd = [sys.executable, str(BASELINES / script), "--env-id", "RlmanReachTarget-v1", "--total-steps", str(total),
            "--learning-starts", "100", "--out", str(out), *TINY]
@@ -325,13 +326,13 @@ def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     killed.rename(out)
     cmd[cmd.index(str(killed))] = str(out)
     tb_before = {p.name for p in (out / "tb").rglob("events.out.tfevents*")}
-    # without --resume the folder is refused, with it the run continues from the checkpoint
-    refused = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert refused.returncode != 0 and "--resume" in refused.stderr
-    # nor is a resume with other settings than the run's own
-    other = [("99" if a == "100" else a) for a in cmd]
-    refused = subprocess.run(other + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert refused.returncode != 0 and "learning_starts (100, here 99)" in refused.stderr, refused.stderr[-2000:]
+    # without --resume the folder is refused, with it the run continues from the checkpoint; nor is a
+    # resume with other settings than the run's own (the refusals come first: checked in-process)
+    module = importlib.import_module(script[:-3])
+    with pytest.raises(SystemExit, match="pass --resume to continue it"):
+        module.main(cmd[2:])
+    with pytest.raises(SystemExit, match=re.escape("learning_starts (100, here 99)")):
+        module.main([("99" if a == "100" else a) for a in cmd[2:]] + ["--resume"])
     done = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=400)
     assert done.returncode == 0, done.stderr[-3000:]
     assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in done.stdout
@@ -341,8 +342,8 @@ def test_resume_after_kill(tmp_path, script, total, kill_epoch):
     assert {p.name for p in (out / "tb").rglob("events.out.tfevents*")} - tb_before
     assert not killed.exists()
     # a finished run is left alone
-    again = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert again.returncode == 0 and "finished already" in again.stdout
+    module.main(cmd[2:] + ["--resume"])
+    assert "finished already" in capsys.readouterr().out
 
 
 def test_continue_a_finished_run_to_more_steps(tmp_path):
@@ -353,6 +354,7 @@ def test_continue_a_finished_run_to_more_steps(tmp_path):
     run_script("dqn_image.py", *flags, "--total-steps", 200, "--out", tmp_path / "first")
     first_rows, first = check_outputs(tmp_path / "first", 200)
     import common
+    import dqn_image
 
     # a run without extras writes exactly the summary keys take_over leaves out of the extras
     assert set(first) | {"generalisation_gap"} == common.SUMMARY_FIELDS
@@ -363,17 +365,25 @@ def test_continue_a_finished_run_to_more_steps(tmp_path):
     assert rows[:2] == first_rows  # the first run's epochs, then the new ones
     assert summary["algo"] == "dqn_image+longer" and summary["continued_at_steps"] == 200
     assert summary["continued_from"] == str((tmp_path / "first").resolve()) and summary["wall_time_s"] > first["wall_time_s"]
+    _, first_model, _ = common.load_run(tmp_path / "first")
     _, model, _ = common.load_run(tmp_path / "longer")
     assert model.learning_starts == 250  # a new replay buffer, refilled for --learning-starts steps after step 200
     assert model.replay_buffer is None or model.replay_buffer.size() <= 200  # not the first run's buffer
+    assert model._n_updates > first_model._n_updates  # it trained after the refill
+    # a continued run continues again: refilled for --learning-starts steps, not for the saved (shifted) value
+    run_script("dqn_image.py", *flags, "--total-steps", 600, "--tag", "longer2", "--continue-from", tmp_path / "longer",
+               "--out", tmp_path / "longer2")
+    _, model2, _ = common.load_run(tmp_path / "longer2")
+    assert model2.learning_starts == 450 and model2._n_updates > model._n_updates
+    assert check_outputs(tmp_path / "longer2", 600)[0][:4] == rows
     for extra, message in [(["--gamma", 0.5, "--total-steps", 400], "gamma (0.95, here 0.5)"),
                            (["--total-steps", 200], "trained 200 env steps already"),
                            (["--total-steps", 400, "--continue-from", tmp_path / "nothing"], "not a finished run")]:
         cmd = [*flags, "--out", tmp_path / "refused", *extra]
         if "--continue-from" not in cmd:
             cmd += ["--continue-from", tmp_path / "first"]
-        proc = run_script("dqn_image.py", *cmd, check=False)
-        assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+        with pytest.raises(SystemExit, match=re.escape(message)):  # refused before anything runs: in-process
+            dqn_image.main([str(a) for a in cmd])
         assert not (tmp_path / "refused").exists()
 
 
@@ -418,14 +428,20 @@ def test_iqm_and_bootstrap():
     assert 0.85 <= lo <= hi <= 1.0
 
 
-def test_bad_flags_are_refused(tmp_path):
-    proc = run_script("ppo.py", "--env-id", "RlmanNoSuchTask-v1", check=False)
-    assert proc.returncode != 0 and "invalid choice" in proc.stderr
-    proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--demos", tmp_path / "missing.h5", "--total-steps", 200,
-                      "--out", tmp_path / "bad", *TINY, check=False)
-    assert proc.returncode != 0 and "demonstration file not found" in proc.stderr
-    proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--no-q-filter", "--out", tmp_path / "bad2", *TINY, check=False)
-    assert proc.returncode != 0 and "--no-q-filter needs --demos" in proc.stderr
+def test_bad_flags_are_refused(tmp_path, capsys):
+    """In-process: the scripts' main() is what their command line runs."""
+    import ddpg_her
+    import ppo
+    from rlman_ms.demos import DemoFileError
+
+    with pytest.raises(SystemExit) as exit_info:
+        ppo.main(["--env-id", "RlmanNoSuchTask-v1"])
+    assert exit_info.value.code != 0 and "invalid choice" in capsys.readouterr().err
+    with pytest.raises(DemoFileError, match="demonstration file not found"):
+        ddpg_her.main(["--env-id", "RlmanPickRail-v1", "--demos", str(tmp_path / "missing.h5"), "--total-steps", "200",
+                       "--out", str(tmp_path / "bad"), *TINY])
+    with pytest.raises(SystemExit, match="--no-q-filter needs --demos"):
+        ddpg_her.main(["--env-id", "RlmanPickRail-v1", "--no-q-filter", "--out", str(tmp_path / "bad2"), *TINY])
 
 
 def test_sweep_generates_demos_matched_to_the_preset_and_training_volume(tmp_path):
