@@ -5,4 +5,6 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
 cd "$ROOT"
-exec .venv/bin/python -m pytest -q -W ignore::DeprecationWarning "$@"
+# One pytest worker per core (pytest-xdist); RLMAN_TEST_WORKERS=1 runs them one after another.
+workers="${RLMAN_TEST_WORKERS:-$(nproc)}"
+exec .venv/bin/python -m pytest -q -W ignore::DeprecationWarning -n "$workers" "$@"
