@@ -7,4 +7,4 @@ bash "$ROOT/scripts/setup.sh"
 cd "$ROOT"
 # One pytest worker per core (pytest-xdist); RLMAN_TEST_WORKERS=1 runs them one after another.
 workers="${RLMAN_TEST_WORKERS:-$(nproc)}"
-exec .venv/bin/python -m pytest -q -W ignore::DeprecationWarning -n "$workers" "$@"
+exec .venv/bin/python -m pytest -q -W ignore::DeprecationWarning -n "$workers" --dist worksteal "$@"

@@ -21,7 +21,8 @@ REPO = Path(__file__).resolve().parent.parent
 BASELINES = REPO / "baselines"
 sys.path.insert(0, str(BASELINES))
 
-# tiny epochs: 1 training episode, 1 test episode
+# tiny epochs: 1 training episode, 1 test episode (image runs also take small batches: the tests check
+# that the scripts run, write their outputs and load back, not how well they learn)
 TINY = ["--epoch-episodes", "1", "--eval-episodes", "1", "--final-eval-episodes", "2", "--no-progress"]
 
 
@@ -93,11 +94,11 @@ def test_sac_her_goal_obs(tmp_path):
     check_outputs(out, 300)
 
 
-def test_image_dqn_and_ppo(tmp_path):
+def test_image_dqn(tmp_path):
     import common
 
     run_script("dqn_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--learning-starts", 50,
-               "--views", "two_views", "--reward-shaping", "progress", "--cnn", "keypoints", "--net-arch", 32,
+               "--views", "two_views", "--reward-shaping", "progress", "--cnn", "keypoints", "--net-arch", 32, "--batch-size", 16,
                "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--aux-parts", "offset", "tool", "goal", "pixels",
                "--aux-pixel-weight", 0.5, "--aux-pretrain-frames", 12, "--aux-pretrain-steps", 150, "--aux-pretrain-loss", 1e6,
                "--aux-pretrain-expert", 0.5, "--out", tmp_path / "dqn", *TINY)
@@ -114,9 +115,15 @@ def test_image_dqn_and_ppo(tmp_path):
     assert model.q_net.features_extractor.aux_head.out_features == 9 and model.aux_weight == 10  # 3 regressed parts
     assert (model.aux_pixel_dims, model.aux_pixel_weight) == (8, 0.5)  # 2 views x (target, tool) x (column, row)
     assert model.replay_buffer.aux.shape[-1] == 9 + 8
+
+
+def test_image_dagger_and_ppo(tmp_path):
+    import common
+
     # DAgger on the frames alone (the expert labels from the state): the encoder and the image kind load back
     run_script("dagger.py", "--env-id", "RlmanReachTarget-v1", "--obs-mode", "image", "--views", "two_views", "--cnn", "keypoints",
-               "--total-steps", 100, "--learning-starts", 50, "--out", tmp_path / "dagger_img", *TINY)
+               "--total-steps", 100, "--learning-starts", 50, "--batch-size", 16, "--gradient-steps", 1,
+               "--out", tmp_path / "dagger_img", *TINY)
     check_outputs(tmp_path / "dagger_img", 100)
     args, model, norm = common.load_run(tmp_path / "dagger_img")
     assert norm is None and model.observation_space.shape == (2, 64, 64)
@@ -350,7 +357,7 @@ def test_continue_a_finished_run_to_more_steps(tmp_path):
     """--continue-from trains a finished run's final model on in a new folder: its epochs first,
     then new ones to --total-steps; a run of other flags, an unfinished one or too few steps are refused."""
     flags = ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 50, "--views", "two_views", "--cnn", "keypoints",
-             "--net-arch", 32, "--aux-weight", 10, "--aux-parts", "offset", "pixels", *TINY]
+             "--net-arch", 32, "--batch-size", 16, "--aux-weight", 10, "--aux-parts", "offset", "pixels", *TINY]
     run_script("dqn_image.py", *flags, "--total-steps", 200, "--out", tmp_path / "first")
     first_rows, first = check_outputs(tmp_path / "first", 200)
     import common
