@@ -353,44 +353,55 @@ def test_resume_after_kill(tmp_path, capsys, script, total, kill_epoch):
     assert "finished already" in capsys.readouterr().out
 
 
-def test_continue_a_finished_run_to_more_steps(tmp_path):
+CONTINUE_CASES = [
+    # the state DDPG (no rendering) by default; the image DQN, whose replay buffer class is its own
+    # (AuxReplayBuffer, which a loaded model must rebuild from the module), with -m slow
+    ("ddpg_her.py", ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 100, *TINY], "ddpg_her", 0.98),  # HER: >= an episode
+    pytest.param("dqn_image.py", ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 50, "--views", "two_views",
+                                  "--cnn", "keypoints", "--net-arch", 32, "--batch-size", 16, "--aux-weight", 10,
+                                  "--aux-parts", "offset", "pixels", *TINY], "dqn_image", 0.95, marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("script,flags,algo,gamma", CONTINUE_CASES)
+def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags, algo, gamma):
     """--continue-from trains a finished run's final model on in a new folder: its epochs first,
     then new ones to --total-steps; a run of other flags, an unfinished one or too few steps are refused."""
-    flags = ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 50, "--views", "two_views", "--cnn", "keypoints",
-             "--net-arch", 32, "--batch-size", 16, "--aux-weight", 10, "--aux-parts", "offset", "pixels", *TINY]
-    run_script("dqn_image.py", *flags, "--total-steps", 200, "--out", tmp_path / "first")
+    run_script(script, *flags, "--total-steps", 200, "--out", tmp_path / "first")
     first_rows, first = check_outputs(tmp_path / "first", 200)
     import common
-    import dqn_image
+
+    module = importlib.import_module(script[:-3])
+    learning_starts = flags[flags.index("--learning-starts") + 1]
 
     # a run without extras writes exactly the summary keys take_over leaves out of the extras
     assert set(first) | {"generalisation_gap"} == common.SUMMARY_FIELDS
-    done = run_script("dqn_image.py", *flags, "--total-steps", 400, "--tag", "longer", "--continue-from", tmp_path / "first",
+    done = run_script(script, *flags, "--total-steps", 400, "--tag", "longer", "--continue-from", tmp_path / "first",
                       "--out", tmp_path / "longer")
     assert f"continuing {tmp_path / 'first'} at epoch 2, 200 env steps" in done.stdout
     rows, summary = check_outputs(tmp_path / "longer", 400)
     assert rows[:2] == first_rows  # the first run's epochs, then the new ones
-    assert summary["algo"] == "dqn_image+longer" and summary["continued_at_steps"] == 200
+    assert summary["algo"] == f"{algo}+longer" and summary["continued_at_steps"] == 200
     assert summary["continued_from"] == str((tmp_path / "first").resolve()) and summary["wall_time_s"] > first["wall_time_s"]
     _, first_model, _ = common.load_run(tmp_path / "first")
     _, model, _ = common.load_run(tmp_path / "longer")
-    assert model.learning_starts == 250  # a new replay buffer, refilled for --learning-starts steps after step 200
+    assert model.learning_starts == 200 + learning_starts  # a new replay buffer, refilled for --learning-starts steps after 200
     assert model.replay_buffer is None or model.replay_buffer.size() <= 200  # not the first run's buffer
     assert model._n_updates > first_model._n_updates  # it trained after the refill
     # a continued run continues again: refilled for --learning-starts steps, not for the saved (shifted) value
-    run_script("dqn_image.py", *flags, "--total-steps", 600, "--tag", "longer2", "--continue-from", tmp_path / "longer",
+    run_script(script, *flags, "--total-steps", 600, "--tag", "longer2", "--continue-from", tmp_path / "longer",
                "--out", tmp_path / "longer2")
     _, model2, _ = common.load_run(tmp_path / "longer2")
-    assert model2.learning_starts == 450 and model2._n_updates > model._n_updates
+    assert model2.learning_starts == 400 + learning_starts and model2._n_updates > model._n_updates
     assert check_outputs(tmp_path / "longer2", 600)[0][:4] == rows
-    for extra, message in [(["--gamma", 0.5, "--total-steps", 400], "gamma (0.95, here 0.5)"),
+    for extra, message in [(["--gamma", 0.5, "--total-steps", 400], f"gamma ({gamma}, here 0.5)"),
                            (["--total-steps", 200], "trained 200 env steps already"),
                            (["--total-steps", 400, "--continue-from", tmp_path / "nothing"], "not a finished run")]:
         cmd = [*flags, "--out", tmp_path / "refused", *extra]
         if "--continue-from" not in cmd:
             cmd += ["--continue-from", tmp_path / "first"]
         with pytest.raises(SystemExit, match=re.escape(message)):  # refused before anything runs: in-process
-            dqn_image.main([str(a) for a in cmd])
+            module.main([str(a) for a in cmd])
         assert not (tmp_path / "refused").exists()
 
 
