@@ -356,15 +356,15 @@ def test_resume_after_kill(tmp_path, capsys, script, total, kill_epoch):
 CONTINUE_CASES = [
     # the state DDPG (no rendering) by default; the image DQN, whose replay buffer class is its own
     # (AuxReplayBuffer, which a loaded model must rebuild from the module), with -m slow
-    ("ddpg_her.py", ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 100, *TINY], "ddpg_her", 0.98),  # HER: >= an episode
+    ("ddpg_her.py", ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 100, *TINY]),  # HER: >= an episode
     pytest.param("dqn_image.py", ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 50, "--views", "two_views",
                                   "--cnn", "keypoints", "--net-arch", 32, "--batch-size", 16, "--aux-weight", 10,
-                                  "--aux-parts", "offset", "pixels", *TINY], "dqn_image", 0.95, marks=pytest.mark.slow),
+                                  "--aux-parts", "offset", "pixels", *TINY], marks=pytest.mark.slow),
 ]
 
 
-@pytest.mark.parametrize("script,flags,algo,gamma", CONTINUE_CASES)
-def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags, algo, gamma):
+@pytest.mark.parametrize("script,flags", CONTINUE_CASES)
+def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags):
     """--continue-from trains a finished run's final model on in a new folder: its epochs first,
     then new ones to --total-steps; a run of other flags, an unfinished one or too few steps are refused."""
     run_script(script, *flags, "--total-steps", 200, "--out", tmp_path / "first")
@@ -373,6 +373,7 @@ def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags, algo, ga
 
     module = importlib.import_module(script[:-3])
     learning_starts = flags[flags.index("--learning-starts") + 1]
+    gamma = json.loads((tmp_path / "first" / "args.json").read_text())["gamma"]  # the script's default
 
     # a run without extras writes exactly the summary keys take_over leaves out of the extras
     assert set(first) | {"generalisation_gap"} == common.SUMMARY_FIELDS
@@ -381,7 +382,7 @@ def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags, algo, ga
     assert f"continuing {tmp_path / 'first'} at epoch 2, 200 env steps" in done.stdout
     rows, summary = check_outputs(tmp_path / "longer", 400)
     assert rows[:2] == first_rows  # the first run's epochs, then the new ones
-    assert summary["algo"] == f"{algo}+longer" and summary["continued_at_steps"] == 200
+    assert summary["algo"] == f"{first['algo']}+longer" and summary["continued_at_steps"] == 200
     assert summary["continued_from"] == str((tmp_path / "first").resolve()) and summary["wall_time_s"] > first["wall_time_s"]
     _, first_model, _ = common.load_run(tmp_path / "first")
     _, model, _ = common.load_run(tmp_path / "longer")
