@@ -62,10 +62,12 @@ def main(argv=None):
     base = args.algo.split("+")[0]
     _, kind, _, _ = common.ALGOS[base]
     run = common.Run(args, kind, off_policy=False, wrap_env=common._wrapper_for(base, args))
-    probe = run.make_one(args.eval_volume)
+    # with videos the probe renders too, so that it holds the renderer: see below
+    probe = run.make_one(args.eval_volume, render_mode="rgb_array" if a.video > 0 else None)
     if probe.observation_space != model.observation_space or probe.action_space != model.action_space:
         raise SystemExit(f"{args.env_id} (these settings) has other observation/action spaces than the model was trained on")
-    probe.close()
+    # the probe stays open to the end: SAPIEN rebuilds its renderer (15-30 s on lavapipe) for the
+    # next env whenever the last env holding one has gone, which would be each video env
 
     def predict(obs):
         if norm is not None:
@@ -87,6 +89,7 @@ def main(argv=None):
         record_video(predict, run, path, a.seed + i)
         videos.append(str(path))
     summary["videos"] = videos
+    probe.close()
     (out / "eval.json").write_text(json.dumps(summary, indent=2, default=str))
     print(json.dumps(summary, indent=2, default=str))
     return summary

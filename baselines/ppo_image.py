@@ -7,5 +7,10 @@ from __future__ import annotations
 
 import ppo
 
+
+def main(argv=None):
+    ppo.main(argv, image=True)
+
+
 if __name__ == "__main__":
-    ppo.main(image=True)
+    main()

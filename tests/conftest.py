@@ -35,6 +35,23 @@ def into_obstacle_action(u):
     return torch.cat([delta, torch.ones(1)])[None]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _renderer_kept_alive():
+    """SAPIEN frees its renderer with the last render system, and the first frame of the next
+    one builds it again: 15-30 s on lavapipe, paid by every rendering test after the previous
+    test's envs are gone. One render system on ManiSkill's default render device, held for the
+    session, keeps it (the next frames: ~1 s)."""
+    import sapien.render
+    from mani_skill.envs.utils.system.backend import parse_sim_and_render_backend
+
+    device = parse_sim_and_render_backend("physx_cpu", "gpu").render_device
+    try:
+        held = sapien.render.RenderSystem(device) if device is not None else None
+    except RuntimeError:  # no renderer here: the rendering tests say so themselves
+        held = None
+    yield held
+
+
 @pytest.fixture(autouse=True)
 def _torch_threads():
     torch.set_num_threads(1)

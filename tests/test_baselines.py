@@ -1,7 +1,9 @@
 """Each baseline script runs for a few hundred steps and writes its outputs; --resume continues
 a killed run; evaluate, sweep (local pool and Ray) and plot work on the results."""
+import contextlib
 import csv
 import importlib
+import io
 import json
 import os
 import re
@@ -32,6 +34,18 @@ def run_script(script, *args, timeout=400, check=True):
     if check and proc.returncode != 0:
         raise AssertionError(f"{script} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
     return proc
+
+
+def run_main(script, *args):
+    """In-process: the script's main(argv), which its command line runs, without a new
+    interpreter's imports or, for the image scripts, another renderer start-up (the first frame a
+    process renders takes 15-30 s on lavapipe, whatever the camera). Returns what it printed.
+    The command lines themselves run in the sweep, resume-after-kill and continue tests."""
+    module = importlib.import_module(script[:-3])
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        module.main([str(a) for a in args])
+    return printed.getvalue()
 
 
 def read_csv(path):
@@ -66,13 +80,13 @@ def pick_demos(tmp_path_factory):
 
 def test_ddpg_her_with_demos(tmp_path, pick_demos):
     out = tmp_path / "ddpg"
-    proc = run_script("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--total-steps", 300, "--learning-starts", 100,
-                      "--demos", pick_demos, "--demo-reset-prob", 0.5, "--fail-ends-episode", "--bc-pretrain-steps", 200,
-                      "--out", out, *TINY)
-    assert "demo buffer: 2 episodes" in proc.stdout and "2 end in success" in proc.stdout
+    printed = run_main("ddpg_her.py", "--env-id", "RlmanPickRail-v1", "--total-steps", 300, "--learning-starts", 100,
+                       "--demos", pick_demos, "--demo-reset-prob", 0.5, "--fail-ends-episode", "--bc-pretrain-steps", 200,
+                       "--out", out, *TINY)
+    assert "demo buffer: 2 episodes" in printed and "2 end in success" in printed
     # the pretraining fits the demo actions, and the pretrained policy's test is metrics.csv's first row
-    bc = re.search(r"BC pretraining: 200 updates, BC loss ([0-9.]+) -> ([0-9.]+)", proc.stdout)
-    assert bc and float(bc.group(2)) < 0.5 * float(bc.group(1)), proc.stdout
+    bc = re.search(r"BC pretraining: 200 updates, BC loss ([0-9.]+) -> ([0-9.]+)", printed)
+    assert bc and float(bc.group(2)) < 0.5 * float(bc.group(1)), printed
     assert read_csv(out / "metrics.csv")[0]["epoch"] == "0"
     assert (out / "demos" / "trajectory.state.pd_ee_delta_pos.physx_cpu.h5").is_file()  # converted with the replay tool
     check_outputs(out, 300)
@@ -80,16 +94,16 @@ def test_ddpg_her_with_demos(tmp_path, pick_demos):
 
 def test_ppo_subprocess_envs(tmp_path):
     out = tmp_path / "ppo"
-    run_script("ppo.py", "--env-id", "RlmanReachRail-v1", "--total-steps", 400, "--num-envs", 2, "--n-steps", 100,
-               "--batch-size", 100, "--out", out, *TINY)
+    run_main("ppo.py", "--env-id", "RlmanReachRail-v1", "--total-steps", 400, "--num-envs", 2, "--n-steps", 100,
+             "--batch-size", 100, "--out", out, *TINY)
     rows, summary = check_outputs(out, 400, num_envs=2)
     assert summary["algo"] == "ppo" and summary["reward_mode"] == "normalized_dense"
 
 
 def test_sac_her_goal_obs(tmp_path):
     out = tmp_path / "sac"
-    run_script("sac.py", "--env-id", "RlmanReachTarget-v1", "--her", "--reward-mode", "sparse", "--total-steps", 300,
-               "--learning-starts", 100, "--out", out, *TINY)
+    run_main("sac.py", "--env-id", "RlmanReachTarget-v1", "--her", "--reward-mode", "sparse", "--total-steps", 300,
+             "--learning-starts", 100, "--out", out, *TINY)
     assert json.loads((out / "summary.json").read_text())["algo"] == "sac_her"
     check_outputs(out, 300)
 
@@ -97,11 +111,11 @@ def test_sac_her_goal_obs(tmp_path):
 def test_image_dqn(tmp_path):
     import common
 
-    run_script("dqn_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--learning-starts", 50,
-               "--views", "two_views", "--reward-shaping", "progress", "--cnn", "keypoints", "--net-arch", 32, "--batch-size", 16,
-               "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--aux-parts", "offset", "tool", "goal", "pixels",
-               "--aux-pixel-weight", 0.5, "--aux-pretrain-frames", 12, "--aux-pretrain-steps", 150, "--aux-pretrain-loss", 1e6,
-               "--aux-pretrain-expert", 0.5, "--out", tmp_path / "dqn", *TINY)
+    run_main("dqn_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 200, "--learning-starts", 50,
+             "--views", "two_views", "--reward-shaping", "progress", "--cnn", "keypoints", "--net-arch", 32, "--batch-size", 16,
+             "--expert-episodes", 2, "--demo-pretrain-steps", 10, "--aux-weight", 10, "--aux-parts", "offset", "tool", "goal", "pixels",
+             "--aux-pixel-weight", 0.5, "--aux-pretrain-frames", 12, "--aux-pretrain-steps", 150, "--aux-pretrain-loss", 1e6,
+             "--aux-pretrain-expert", 0.5, "--out", tmp_path / "dqn", *TINY)
     rows, _ = check_outputs(tmp_path / "dqn", 200)
     assert read_csv(tmp_path / "dqn" / "metrics.csv")[0]["epoch"] == "0"  # the test after demo pretraining
     summary = json.loads((tmp_path / "dqn" / "summary.json").read_text())
@@ -121,15 +135,15 @@ def test_image_dagger_and_ppo(tmp_path):
     import common
 
     # DAgger on the frames alone (the expert labels from the state): the encoder and the image kind load back
-    run_script("dagger.py", "--env-id", "RlmanReachTarget-v1", "--obs-mode", "image", "--views", "two_views", "--cnn", "keypoints",
-               "--total-steps", 100, "--learning-starts", 50, "--batch-size", 16, "--gradient-steps", 1,
-               "--out", tmp_path / "dagger_img", *TINY)
+    run_main("dagger.py", "--env-id", "RlmanReachTarget-v1", "--obs-mode", "image", "--views", "two_views", "--cnn", "keypoints",
+             "--total-steps", 100, "--learning-starts", 50, "--batch-size", 16, "--gradient-steps", 1,
+             "--out", tmp_path / "dagger_img", *TINY)
     check_outputs(tmp_path / "dagger_img", 100)
     args, model, norm = common.load_run(tmp_path / "dagger_img")
     assert norm is None and model.observation_space.shape == (2, 64, 64)
     assert type(model.actor.features_extractor).__name__ == "KeypointFeatures"
-    run_script("ppo_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 100, "--num-envs", 1, "--n-steps", 100,
-               "--batch-size", 50, "--out", tmp_path / "ppo_img", *TINY)
+    run_main("ppo_image.py", "--env-id", "RlmanReachTarget-v1", "--total-steps", 100, "--num-envs", 1, "--n-steps", 100,
+             "--batch-size", 50, "--out", tmp_path / "ppo_img", *TINY)
     check_outputs(tmp_path / "ppo_img", 100)
 
 
@@ -340,9 +354,8 @@ def test_resume_after_kill(tmp_path, capsys, script, total, kill_epoch):
         module.main(cmd[2:])
     with pytest.raises(SystemExit, match=re.escape("learning_starts (100, here 99)")):
         module.main([("99" if a == "100" else a) for a in cmd[2:]] + ["--resume"])
-    done = subprocess.run(cmd + ["--resume"], cwd=REPO, capture_output=True, text=True, timeout=400)
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in done.stdout
+    printed = run_main(script, *cmd[2:], "--resume")
+    assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in printed
     rows, summary = check_outputs(out, total)
     assert summary["wall_time_s"] >= at_kill["wall_time_s"]
     # the resumed part's TensorBoard log is in the moved folder, and nothing was written to the old one
@@ -377,9 +390,9 @@ def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags):
 
     # a run without extras writes exactly the summary keys take_over leaves out of the extras
     assert set(first) | {"generalisation_gap"} == common.SUMMARY_FIELDS
-    done = run_script(script, *flags, "--total-steps", 400, "--tag", "longer", "--continue-from", tmp_path / "first",
-                      "--out", tmp_path / "longer")
-    assert f"continuing {tmp_path / 'first'} at epoch 2, 200 env steps" in done.stdout
+    printed = run_main(script, *flags, "--total-steps", 400, "--tag", "longer", "--continue-from", tmp_path / "first",
+                       "--out", tmp_path / "longer")
+    assert f"continuing {tmp_path / 'first'} at epoch 2, 200 env steps" in printed
     rows, summary = check_outputs(tmp_path / "longer", 400)
     assert rows[:2] == first_rows  # the first run's epochs, then the new ones
     assert summary["algo"] == f"{first['algo']}+longer" and summary["continued_at_steps"] == 200
@@ -390,8 +403,8 @@ def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags):
     assert model.replay_buffer is None or model.replay_buffer.size() <= 200  # not the first run's buffer
     assert model._n_updates > first_model._n_updates  # it trained after the refill
     # a continued run continues again: refilled for --learning-starts steps, not for the saved (shifted) value
-    run_script(script, *flags, "--total-steps", 600, "--tag", "longer2", "--continue-from", tmp_path / "longer",
-               "--out", tmp_path / "longer2")
+    run_main(script, *flags, "--total-steps", 600, "--tag", "longer2", "--continue-from", tmp_path / "longer",
+             "--out", tmp_path / "longer2")
     _, model2, _ = common.load_run(tmp_path / "longer2")
     assert model2.learning_starts == 400 + learning_starts and model2._n_updates > model._n_updates
     assert check_outputs(tmp_path / "longer2", 600)[0][:4] == rows
@@ -411,9 +424,8 @@ def test_sweep_evaluate_and_plot(tmp_path):
     base = [sys.executable, str(BASELINES / "sweep.py"), "--env-ids", "RlmanReachTarget-v1", "--algos", "ddpg_her",
             "--total-steps", "200", "--root", str(root)]
     tiny = ["--", "--learning-starts", "100", *TINY]
-    first = subprocess.run(base + ["--seeds", "0", "1", "--jobs", "2"] + tiny, cwd=REPO, capture_output=True, text=True, timeout=400)
-    assert first.returncode == 0, first.stdout + first.stderr
-    assert "2 runs to do" in first.stdout
+    # in-process (its runs are subprocesses); the Ray sweep below is the command line
+    assert "2 runs to do" in run_main("sweep.py", *base[2:], "--seeds", "0", "1", "--jobs", "2", *tiny)
     # Ray: a local instance runs the grid's remaining run as a Ray task
     ray = subprocess.run(base + ["--seeds", "0", "1", "2", "--ray", "local"] + tiny, cwd=REPO, capture_output=True, text=True, timeout=400)
     assert ray.returncode == 0, ray.stdout + ray.stderr
@@ -422,16 +434,16 @@ def test_sweep_evaluate_and_plot(tmp_path):
     assert [r.name for r in runs] == ["seed0", "seed1", "seed2"]
     for r in runs:
         check_outputs(r, 200)
-    again = subprocess.run(base + ["--seeds", "0", "1", "2"] + tiny, cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert "0 runs to do" in again.stdout and "3 finished already" in again.stdout
+    again = run_main("sweep.py", *base[2:], "--seeds", "0", "1", "2", *tiny)
+    assert "0 runs to do" in again and "3 finished already" in again
 
-    ev = run_script("evaluate.py", runs[0], "--episodes", 2, "--video", 1, "--volume", "test", "--out", tmp_path / "ev")
+    run_main("evaluate.py", runs[0], "--episodes", 2, "--video", 1, "--volume", "test", "--out", tmp_path / "ev")
     summary = json.loads((tmp_path / "ev" / "eval.json").read_text())
     assert summary["volume"] == "test" and summary["eval_episodes"] == 2 and len(read_csv(tmp_path / "ev" / "episodes.csv")) == 2
     video = Path(summary["videos"][0])
     assert video.is_file() and video.stat().st_size > 10_000
 
-    run_script("plot.py", "--runs", root, "--out", tmp_path / "fig")
+    run_main("plot.py", "--runs", root, "--out", tmp_path / "fig")
     png = tmp_path / "fig" / "curves_RlmanReachTarget-v1.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = (tmp_path / "fig" / "results.md").read_text()

@@ -24,13 +24,10 @@ def test_gymnasium_env_checker_passes(env_id):
 
 
 OBS_MODES = ["state", "state_dict", "rgb", "depth", "segmentation", "rgbd", "pointcloud", "sensor_data"]
-# Both reach tasks build the same endoscope camera: every mode on ReachTarget by default, and on
-# ReachRail those that differ per task (its state) and one image; the rest with -m slow.
-OBS_MODE_CASES = [("RlmanReachTarget-v1", m) for m in OBS_MODES] + [
-    pytest.param("RlmanReachRail-v1", m, marks=() if m in ("state", "state_dict", "rgb") else pytest.mark.slow) for m in OBS_MODES]
 
 
-@pytest.mark.parametrize("env_id,obs_mode", OBS_MODE_CASES)
+@pytest.mark.parametrize("env_id", REACH_IDS)
+@pytest.mark.parametrize("obs_mode", OBS_MODES)
 def test_obs_modes(env_id, obs_mode):
     env = make(env_id, obs_mode=obs_mode)
     obs, _ = env.reset(seed=0)
