@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 import common
+from rlman_ms.utils.render import renderer_held
 
 
 def record_video(predict, run, path: Path, seed: int):
@@ -51,6 +52,11 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=common.EVAL_SEED_BASE * 3, help="first test seed")
     p.add_argument("--out", default=None, help="default: <run>/eval")
     a = p.parse_args(argv)
+    with renderer_held():  # one renderer for the probe, the test env and each video env in turn
+        return evaluate_run(a)
+
+
+def evaluate_run(a) -> dict:
     args, model, norm = common.load_run(a.run)
     for key in ("env_id", "randomization", "grasp_mode"):
         if getattr(a, key) is not None:
@@ -62,12 +68,10 @@ def main(argv=None):
     base = args.algo.split("+")[0]
     _, kind, _, _ = common.ALGOS[base]
     run = common.Run(args, kind, off_policy=False, wrap_env=common._wrapper_for(base, args))
-    # with videos the probe renders too, so that it holds the renderer: see below
-    probe = run.make_one(args.eval_volume, render_mode="rgb_array" if a.video > 0 else None)
+    probe = run.make_one(args.eval_volume)
     if probe.observation_space != model.observation_space or probe.action_space != model.action_space:
         raise SystemExit(f"{args.env_id} (these settings) has other observation/action spaces than the model was trained on")
-    # the probe stays open to the end: SAPIEN rebuilds its renderer (15-30 s on lavapipe) for the
-    # next env whenever the last env holding one has gone, which would be each video env
+    probe.close()
 
     def predict(obs):
         if norm is not None:
@@ -89,7 +93,6 @@ def main(argv=None):
         record_video(predict, run, path, a.seed + i)
         videos.append(str(path))
     summary["videos"] = videos
-    probe.close()
     (out / "eval.json").write_text(json.dumps(summary, indent=2, default=str))
     print(json.dumps(summary, indent=2, default=str))
     return summary

@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 import rlman_ms
 from rlman_ms.experts import make_expert
+from rlman_ms.utils.render import renderer_held
 from rlman_ms.wrappers import EndoscopeGreyWrapper
 
 
@@ -55,7 +56,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = [run(env_id, out, args.seed, not args.no_video) for env_id in tqdm(args.env_ids, desc="tasks")]
+    with renderer_held():  # one renderer for the tasks' envs in turn
+        rows = [run(env_id, out, args.seed, not args.no_video) for env_id in tqdm(args.env_ids, desc="tasks")]
     for r in rows:
         print(f"{r['env_id']:34s} success={r['success']} steps={r['steps']} final {r['distance']} {r['final_dist_mm']} mm")
     (out / "summary.json").write_text(json.dumps(rows, indent=2))

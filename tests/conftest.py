@@ -37,19 +37,12 @@ def into_obstacle_action(u):
 
 @pytest.fixture(scope="session", autouse=True)
 def _renderer_kept_alive():
-    """SAPIEN frees its renderer with the last render system, and the first frame of the next
-    one builds it again: 15-30 s on lavapipe, paid by every rendering test after the previous
-    test's envs are gone. One render system on ManiSkill's default render device, held for the
-    session, keeps it (the next frames: ~1 s)."""
-    import sapien.render
-    from mani_skill.envs.utils.system.backend import parse_sim_and_render_backend
+    """Without it every rendering test would rebuild SAPIEN's renderer (15-30 s on lavapipe) once
+    the previous test's envs are gone (rlman_ms.utils.render)."""
+    from rlman_ms.utils.render import renderer_held
 
-    device = parse_sim_and_render_backend("physx_cpu", "gpu").render_device
-    try:
-        held = sapien.render.RenderSystem(device) if device is not None else None
-    except RuntimeError:  # no renderer here: the rendering tests say so themselves
-        held = None
-    yield held
+    with renderer_held() as held:
+        yield held
 
 
 @pytest.fixture(autouse=True)
