@@ -367,12 +367,12 @@ def test_resume_after_kill(tmp_path, capsys, script, total, kill_epoch):
 
 
 CONTINUE_CASES = [
-    # the state DDPG (no rendering) by default; the image DQN, whose replay buffer class is its own
-    # (AuxReplayBuffer, which a loaded model must rebuild from the module), with -m slow
+    # the state DDPG (SB3's HER buffer) and the image DQN, whose replay buffer class is its own
+    # (AuxReplayBuffer: a model saved by the command line holds it as __main__'s, and the load rebuilds it)
     ("ddpg_her.py", ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 100, *TINY]),  # HER: >= an episode
-    pytest.param("dqn_image.py", ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 50, "--views", "two_views",
-                                  "--cnn", "keypoints", "--net-arch", 32, "--batch-size", 16, "--aux-weight", 10,
-                                  "--aux-parts", "offset", "pixels", *TINY], marks=pytest.mark.slow),
+    ("dqn_image.py", ["--env-id", "RlmanReachTarget-v1", "--learning-starts", 50, "--views", "two_views",
+                      "--cnn", "keypoints", "--net-arch", 32, "--batch-size", 16, "--aux-weight", 10,
+                      "--aux-parts", "offset", "pixels", *TINY]),
 ]
 
 
@@ -380,7 +380,7 @@ CONTINUE_CASES = [
 def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags):
     """--continue-from trains a finished run's final model on in a new folder: its epochs first,
     then new ones to --total-steps; a run of other flags, an unfinished one or too few steps are refused."""
-    run_script(script, *flags, "--total-steps", 200, "--out", tmp_path / "first")
+    run_script(script, *flags, "--total-steps", 200, "--out", tmp_path / "first")  # the command line's model; continued in-process
     first_rows, first = check_outputs(tmp_path / "first", 200)
     import common
 
