@@ -129,27 +129,40 @@ def plot_presets(runs: list[dict], out: Path, env_id: str = "RlmanPickPlaceRail-
 
 
 def plot_image_reach(runs: list[dict], out: Path):
-    pts = defaultdict(list)
+    """One panel per image-reach variant (best final test success first): each test episode's
+    final error against its initial distance, with the success threshold."""
+    pts, success = defaultdict(list), defaultdict(list)
     for r in runs:
         if r["summary"] is None or r["args"]["obs_mode"] != "image" or not (r["dir"] / "final_eval.csv").is_file():
             continue
+        algo = r["args"]["algo"]
+        success[algo].append(r["summary"]["test"]["success_at_end"])
         with open(r["dir"] / "final_eval.csv") as f:
             for row in csv.DictReader(f):
-                pts[r["args"]["algo"]].append((float(row["initial_distance"]), float(row["final_distance"])))
+                pts[algo].append((float(row["initial_distance"]), float(row["final_distance"])))
     if not pts:
         return None
-    fig, ax = plt.subplots(figsize=(5.6, 4.2))
-    for algo, p in sorted(pts.items()):
-        p = np.array(p) * 1000
-        ax.scatter(p[:, 0], p[:, 1], s=10, alpha=0.6, label=f"{algo} ({len(p)} episodes)")
-    ax.axhline(3.0, color="k", ls="--", lw=0.8, label="success threshold 3 mm")
-    ax.set(title="Image-based reach: final error vs initial distance", xlabel="initial distance (mm)", ylabel="final error (mm)")
-    ax.set_yscale("log")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    algos = sorted(pts, key=lambda a: -np.mean(success[a]))
+    cols = min(3, len(algos))
+    rows = -(-len(algos) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), sharex=True, sharey=True, squeeze=False)
+    for ax, algo in zip(axes.flat, algos):
+        p = np.array(pts[algo]) * 1000
+        ax.scatter(p[:, 0], p[:, 1], s=8, alpha=0.5)
+        ax.axhline(3.0, color="k", ls="--", lw=0.8)
+        ax.set_title(f"{algo}\n{len(success[algo])} runs, {len(p)} episodes, success {np.mean(success[algo]):.2f}", fontsize=8)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(algos):]:
+        ax.axis("off")
+    for ax in axes[-1]:
+        ax.set_xlabel("initial distance (mm)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("final error (mm)")
+    fig.suptitle("Image-based reach: final error vs initial distance (dashed: the 3 mm success threshold)", fontsize=10)
     fig.tight_layout()
     path = out / "image_reach.png"
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 

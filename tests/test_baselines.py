@@ -129,6 +129,8 @@ def test_image_dqn(tmp_path):
     assert model.q_net.features_extractor.aux_head.out_features == 9 and model.aux_weight == 10  # 3 regressed parts
     assert (model.aux_pixel_dims, model.aux_pixel_weight) == (8, 0.5)  # 2 views x (target, tool) x (column, row)
     assert model.replay_buffer.aux.shape[-1] == 9 + 8
+    run_main("plot.py", "--runs", tmp_path, "--out", tmp_path / "fig")  # final error vs initial distance of its test episodes
+    assert (tmp_path / "fig" / "image_reach.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_image_dagger_and_ppo(tmp_path):
