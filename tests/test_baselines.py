@@ -423,20 +423,19 @@ def test_continue_a_finished_run_to_more_steps(tmp_path, script, flags):
 
 def test_sweep_evaluate_and_plot(tmp_path):
     root = tmp_path / "runs"
-    base = [sys.executable, str(BASELINES / "sweep.py"), "--env-ids", "RlmanReachTarget-v1", "--algos", "ddpg_her",
-            "--total-steps", "200", "--root", str(root)]
+    grid = ["--env-ids", "RlmanReachTarget-v1", "--algos", "ddpg_her", "--total-steps", "200", "--root", str(root)]
     tiny = ["--", "--learning-starts", "100", *TINY]
     # in-process (its runs are subprocesses); the Ray sweep below is the command line
-    assert "2 runs to do" in run_main("sweep.py", *base[2:], "--seeds", "0", "1", "--jobs", "2", *tiny)
+    assert "2 runs to do" in run_main("sweep.py", *grid, "--seeds", "0", "1", "--jobs", "2", *tiny)
     # Ray: a local instance runs the grid's remaining run as a Ray task
-    ray = subprocess.run(base + ["--seeds", "0", "1", "2", "--ray", "local"] + tiny, cwd=REPO, capture_output=True, text=True, timeout=400)
+    ray = subprocess.run([sys.executable, str(BASELINES / "sweep.py"), *grid, "--seeds", "0", "1", "2", "--ray", "local", *tiny], cwd=REPO, capture_output=True, text=True, timeout=400)
     assert ray.returncode == 0, ray.stdout + ray.stderr
     assert "1 runs to do" in ray.stdout and "2 finished already" in ray.stdout
     runs = sorted(root.glob("RlmanReachTarget-v1/ddpg_her/default-full/seed*"))
     assert [r.name for r in runs] == ["seed0", "seed1", "seed2"]
     for r in runs:
         check_outputs(r, 200)
-    again = run_main("sweep.py", *base[2:], "--seeds", "0", "1", "2", *tiny)
+    again = run_main("sweep.py", *grid, "--seeds", "0", "1", "2", *tiny)
     assert "0 runs to do" in again and "3 finished already" in again
 
     run_main("evaluate.py", runs[0], "--episodes", 2, "--video", 1, "--volume", "test", "--out", tmp_path / "ev")

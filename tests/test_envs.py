@@ -23,11 +23,8 @@ def test_gymnasium_env_checker_passes(env_id):
     again.close()
 
 
-OBS_MODES = ["state", "state_dict", "rgb", "depth", "segmentation", "rgbd", "pointcloud", "sensor_data"]
-
-
 @pytest.mark.parametrize("env_id", REACH_IDS)
-@pytest.mark.parametrize("obs_mode", OBS_MODES)
+@pytest.mark.parametrize("obs_mode", ["state", "state_dict", "rgb", "depth", "segmentation", "rgbd", "pointcloud", "sensor_data"])
 def test_obs_modes(env_id, obs_mode):
     env = make(env_id, obs_mode=obs_mode)
     obs, _ = env.reset(seed=0)
