@@ -13,13 +13,14 @@ Ratios compare each task with PickCube-v1 in the same configuration.
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import sys
 import time
 
 import gymnasium as gym
 import torch
+
+from rlman_ms.utils.files import atomic_write_json
 
 REFERENCE = "PickCube-v1"
 CONFIGS = (
@@ -105,8 +106,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=1000, help="env steps per state configuration")
     parser.add_argument("--rgb-steps", type=int, default=300, help="env steps per rgb configuration")
-    parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS))
-    parser.add_argument("--configs", nargs="*", default=[c[0] for c in CONFIGS], help="subset of configuration names")
+    parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS), choices=list(rlman_ms.ENV_IDS), metavar="ENV_ID")
+    parser.add_argument("--configs", nargs="*", default=[c[0] for c in CONFIGS], choices=[c[0] for c in CONFIGS],
+                        metavar="CONFIG", help="subset of configuration names")
     parser.add_argument("--sim-backend", default="physx_cpu")
     parser.add_argument("--num-envs", type=int, default=1024, help="GPU sim only")
     parser.add_argument("--json", help="also write the results to this JSON file")
@@ -145,8 +147,7 @@ def main(argv=None) -> int:
             cells.append(cell)
         print(f"| {env_id} | " + " | ".join(cells) + " |")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+        atomic_write_json(args.json, results)
     return 0
 
 

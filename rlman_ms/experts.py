@@ -155,6 +155,7 @@ class KidneyExpert(Expert):
     standoff = 0.012  # pre-place point along the surface normal
     clearance = 0.015  # crossing height above the kidney's top, for the rail's base
     max_joint_step = 0.06  # rad per step of any rotary joint while carrying (physical grasp)
+    turn_below = 0.005  # the rail is turned only once its base is within this of the crossing height
 
     control_mode = "pd_ee_delta_pose"
 
@@ -222,6 +223,10 @@ class KidneyExpert(Expert):
             tilt_axis = torch.linalg.cross(up, target_n, dim=-1)
             tilt = tilt_axis / torch.linalg.norm(tilt_axis, dim=1, keepdim=True).clamp_min(1e-9) * angle
             rotvec = torch.where(in_funnel[:, None], tilt, rotvec)
+        # Lift the rail clear of the kidney before turning it: turned low, it sweeps into the
+        # kidney beside it, which stops it like any body and shakes it out of the grasp.
+        low = (base[:, 2] < cross_z - self.turn_below) & ~at_pre & (torch.linalg.norm(base - pre, dim=1) > self.standoff)
+        rotvec = torch.where(low[:, None], torch.zeros_like(rotvec), rotvec)
         # The tool turns about the tcp, which carries the base around it: compensate.
         rot_step = _capped_turn(rotvec)
         swing = _rotate_vec(rot_step, base - tcp) - (base - tcp)

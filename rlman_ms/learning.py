@@ -228,10 +228,7 @@ class DemoStateResets(gym.Wrapper):
         try:
             self.states = []  # one nested dict of (T + 1, ...) arrays per demo
             for i in range(len(traj)):
-                ep = traj.episode(i)
-                if "env_states" not in ep:
-                    raise ValueError(f"{path}: episode {i} has no env_states; demo resets need them")
-                self.states.append(ep["env_states"])
+                self.states.append(traj.episode(i, need_env_states=True)["env_states"])
         finally:
             traj.close()
         self.lengths = np.array([_state_len(st) for st in self.states])

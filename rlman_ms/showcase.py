@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -17,7 +16,14 @@ from tqdm import tqdm
 import rlman_ms
 from rlman_ms.experts import make_expert
 from rlman_ms.utils.render import renderer_held
+from rlman_ms.utils.files import atomic_file, atomic_write_json
 from rlman_ms.wrappers import EndoscopeGreyWrapper
+
+
+def _write_png(path: Path, image) -> None:
+    with atomic_file(path) as tmp:
+        if not cv2.imwrite(str(tmp), image):
+            raise OSError(f"could not write {path}")
 
 
 def run(env_id: str, out: Path, seed: int, video: bool) -> dict:
@@ -32,14 +38,14 @@ def run(env_id: str, out: Path, seed: int, video: bool) -> dict:
     expert = make_expert(env_id)
     obs, _ = env.reset(seed=seed)
     stem = env_id.replace("-v1", "")  # file names per task
-    cv2.imwrite(str(out / f"{stem}_endoscope_start.png"), obs["sensor_data"]["endoscope"]["rgb"][0].cpu().numpy()[..., ::-1])
+    _write_png(out / f"{stem}_endoscope_start.png", obs["sensor_data"]["endoscope"]["rgb"][0].cpu().numpy()[..., ::-1])
     steps, info = 0, {}
     for steps in range(1, max_steps + 1):
         obs, _, term, trunc, info = env.step(expert(env))
         if bool(term.any()) or bool(trunc.any()):
             break
-    cv2.imwrite(str(out / f"{stem}_endoscope_end.png"), obs["sensor_data"]["endoscope"]["rgb"][0].cpu().numpy()[..., ::-1])
-    cv2.imwrite(str(out / f"{stem}_grey64.png"), grey.observation(obs)[0].cpu().numpy())
+    _write_png(out / f"{stem}_endoscope_end.png", obs["sensor_data"]["endoscope"]["rgb"][0].cpu().numpy()[..., ::-1])
+    _write_png(out / f"{stem}_grey64.png", grey.observation(obs)[0].cpu().numpy())
     env.close()
     # the task's own goal distance: base to site (kidney), site to target, or tool to goal
     key = next(k for k in ("base_to_target_dist", "site_to_target_dist", "tool_to_goal_dist") if k in info)
@@ -51,7 +57,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="outputs/showcase")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS))
+    parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS), choices=list(rlman_ms.ENV_IDS), metavar="ENV_ID")
     parser.add_argument("--no-video", action="store_true")
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -60,7 +66,7 @@ def main(argv=None) -> int:
         rows = [run(env_id, out, args.seed, not args.no_video) for env_id in tqdm(args.env_ids, desc="tasks")]
     for r in rows:
         print(f"{r['env_id']:34s} success={r['success']} steps={r['steps']} final {r['distance']} {r['final_dist_mm']} mm")
-    (out / "summary.json").write_text(json.dumps(rows, indent=2))
+    atomic_write_json(out / "summary.json", rows)
     print(f"images, videos and summary.json in {out.resolve()}")
     return 0 if all(r["success"] for r in rows) else 1
 

@@ -49,3 +49,34 @@ def _renderer_kept_alive():
 def _torch_threads():
     torch.set_num_threads(1)
     yield
+
+
+def rail_contact_depth(u) -> float:
+    """Deepest overlap (m) of the rail with anything but the jaws, from PhysX's contact points
+    (CPU sim, one env): how far the rail has sunk into the table, the kidney, an obstacle or
+    the tool's shaft and wrist."""
+    rail = u.rail.actor._bodies[0]
+    jaws = {b for link in u.agent.jaw_links for b in link._bodies}
+    depth = 0.0
+    for contact in u.scene.px.get_contacts():
+        if rail not in contact.bodies:
+            continue
+        other = contact.bodies[1] if contact.bodies[0] is rail else contact.bodies[0]
+        if other in jaws:
+            continue
+        depth = max([depth] + [-p.separation for p in contact.points])
+    return depth
+
+
+def grasp_with_expert(env, max_steps=80) -> bool:
+    """Run the task's scripted grasp (PickPlaceExpert's approach and close; the kidney expert's
+    for RlmanRetrieveRailKidney-v1) until the rail is grasped at the episode's site."""
+    from rlman_ms.experts import KidneyExpert, PickPlaceExpert
+
+    u = env.unwrapped
+    expert = KidneyExpert() if u.control_mode == "pd_ee_delta_pose" else PickPlaceExpert(carry=False)
+    for _ in range(max_steps):
+        if bool(u.is_grasped()[0]) and torch.linalg.norm(u.grasp_site_pos - u.agent.tcp_pos).item() < 0.004:
+            return True
+        env.step(expert(env))
+    return False

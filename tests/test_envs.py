@@ -154,16 +154,24 @@ def test_rail_rests_on_table_without_penetration_or_drift():
         assert u.rail.tilt_deg().item() < 0.5
 
 
-def test_tilted_rail_starts_clear_of_table_and_settles():
+def test_randomised_rail_orientation_starts_the_rail_at_rest_flat_with_a_random_yaw():
+    # where a rail dropped with the old code's orientations comes to rest (measured: always
+    # flat), without the drop: randomization.rest_orientation
     env = make("RlmanReachRail-v1", randomization="E3")
     u = env.unwrapped
-    for seed in range(5):
+    yaws = []
+    for seed in range(8):
         env.reset(seed=seed)
+        assert u.rail.tilt_deg().item() < 1e-3
         lowest = u.rail.pose.p[:, 2] - u.rail.rest_height(u.rail.pose.q, clearance=0.0)
-        assert lowest.item() >= -1e-6
-        for _ in range(60):
+        assert 0.0 <= lowest.item() < 2e-3  # just clear of the table
+        q = u.rail.pose.q[0]
+        yaws.append(2 * torch.atan2(q[3], q[0]).item())
+        start = u.rail.pose.p.clone()
+        for _ in range(10):
             env.step(torch.tensor([[0.0, 0.0, 0.0, 1.0]]))
-        assert u.rail.pose.p[0, 2].abs().item() < 1e-3
+        assert u.rail.pose.p[0, 2].abs().item() < 2e-4 and (u.rail.pose.p - start)[0, :2].norm().item() < 2e-4
+    assert np.ptp(yaws) > np.radians(20)
 
 
 @pytest.mark.parametrize("kwargs,needle", [

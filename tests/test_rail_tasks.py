@@ -92,9 +92,8 @@ def test_same_seed_same_episode(env_id):
     assert torch.equal(first, rollout(make(env_id, randomization="E6")))  # exactly, in a new env
     env = make(env_id, randomization="E6")
     rollout(env, seed=3)
-    # Again in an env that ran other episodes: PhysX keeps contact caches across resets, so the
-    # resting rail's many cup contacts can differ by micrometres (no effect on the task).
-    assert torch.allclose(first, rollout(env), atol=2e-3)
+    # again in an env that ran another episode: to float32 rounding (tests/test_reliability.py)
+    assert (first - rollout(env)).abs().max().item() < 1e-4
     assert not torch.equal(rollout(env, seed=12)[0], first[0])
 
 
@@ -287,7 +286,7 @@ def _kidney_rail_placed_by_the_labeller():
 
 def test_kidney_labeller_labels_a_base_beside_the_site_down_where_the_expert_labels_it_up():
     """DAgger's labeller (make_expert(..., labeller=True)) against the demo expert: with the rail
-    placed and then pushed 2 mm along the surface (still inside the 3 mm success radius), the
+    placed and then pushed about 2 mm along the surface (inside the 3 mm success radius), the
     demo expert's step lifts the base back to the 12 mm standoff, the labeller's does not, and
     following the labeller places the rail again."""
     from rlman_ms.experts import straight_step
@@ -297,7 +296,7 @@ def test_kidney_labeller_labels_a_base_beside_the_site_down_where_the_expert_lab
     site_p, site_n = u.target_site
     tangent = torch.linalg.cross(site_n, torch.tensor([[1.0, 0.0, 0.0]]), dim=-1)
     tangent = tangent / torch.linalg.norm(tangent)
-    push = torch.cat([straight_step(tangent * 0.002, u.step_size), torch.zeros(1, 3), -torch.ones(1, 1)], dim=1)
+    push = torch.cat([straight_step(tangent * 0.0016, u.step_size), torch.zeros(1, 3), -torch.ones(1, 1)], dim=1)
     info = env.step(push)[-1]
     beside = torch.linalg.norm(u.rail.pose.p - site_p).item()
     assert 0.0015 < beside < 0.003 and info["is_grasped"].item(), beside

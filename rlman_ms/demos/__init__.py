@@ -37,24 +37,39 @@ class Trajectories:
     obs_mode: str
     episodes: list  # json episode records
     h5: h5py.File
+    action_dim: Optional[int] = None
+    """Width the actions must have (the env's action space), when known."""
 
     def __len__(self):
         return len(self.episodes)
 
-    def episode(self, i: int) -> dict:
-        group = self.h5[f"traj_{self.episodes[i]['episode_id']}"]
-        out = {k: group[k][()] for k in ("actions", "terminated", "truncated") if k in group}
-        for k in ("success", "fail", "rewards"):
-            if k in group:
-                out[k] = group[k][()]
-        if "obs" in group:
-            out["obs"] = _read(group["obs"])
-        if "env_states" in group:
-            out["env_states"] = _read(group["env_states"])
+    def episode(self, i: int, need_env_states: bool = False) -> dict:
+        """Episode i's arrays (actions, terminated, truncated, and success, fail, rewards, obs,
+        env_states where recorded), checked: readable, consistent lengths, finite values, the
+        expected action width, env states when need_env_states. A DemoFileError names the file,
+        the episode and the problem otherwise."""
+        eid = self.episodes[i]["episode_id"]
+        where = f"{self.path}: episode {eid}"
+        try:
+            group = self.h5[f"traj_{eid}"]
+            out = {k: group[k][()] for k in ("actions", "terminated", "truncated", "success", "fail", "rewards") if k in group}
+            if "obs" in group:
+                out["obs"] = _read(group["obs"])
+            if "env_states" in group:
+                out["env_states"] = _read(group["env_states"])
+        except (OSError, RuntimeError, KeyError, ValueError) as e:
+            raise DemoFileError(f"{where}: unreadable, the file is corrupt ({e})") from None
+        _check_episode(out, where, self.action_dim, need_env_states)
         return out
 
     def close(self):
         self.h5.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def _read(node):
@@ -63,10 +78,37 @@ def _read(node):
     return {k: _read(v) for k, v in node.items()}
 
 
+def _check_episode(ep: dict, where: str, action_dim: Optional[int], need_env_states: bool) -> None:
+    actions = ep.get("actions")
+    if actions is None:
+        raise DemoFileError(f"{where}: no actions")
+    if actions.ndim != 2 or actions.dtype.kind not in "iuf":
+        raise DemoFileError(f"{where}: actions must be a (steps, width) array of numbers, got {actions.dtype} of shape {actions.shape}")
+    if action_dim is not None and actions.shape[1] != action_dim:
+        raise DemoFileError(f"{where}: actions are {actions.shape[1]} wide, the env's action space is {action_dim} wide "
+                            "(recorded in another control mode than the json says?)")
+    n = actions.shape[0]
+    for key in ("terminated", "truncated", "success", "fail", "rewards"):
+        if key in ep and ep[key].shape[:1] != (n,):
+            raise DemoFileError(f"{where}: {key} has {ep[key].shape[0]} entries for {n} actions")
+    arrays = [("actions", actions)] + [(k, ep[k]) for k in ("rewards",) if k in ep]
+    if isinstance(ep.get("obs"), np.ndarray):
+        if ep["obs"].shape[0] != n + 1:
+            raise DemoFileError(f"{where}: {ep['obs'].shape[0]} observations for {n} actions (needs one more)")
+        arrays.append(("obs", ep["obs"]))
+    for key, arr in arrays:
+        if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+            bad = np.argwhere(~np.isfinite(arr))[0]
+            raise DemoFileError(f"{where}: {key} holds a non-finite value (NaN or inf) at step {bad[0]}")
+    if need_env_states and "env_states" not in ep:
+        raise DemoFileError(f"{where}: no env_states (record with RecordEpisode(..., save_trajectory=True) and env states)")
+
+
 def load_trajectories(path, env_id: Optional[str] = None, obs_mode: Optional[str] = None,
-                      control_mode: Optional[str] = None) -> Trajectories:
+                      control_mode: Optional[str] = None, action_dim: Optional[int] = None) -> Trajectories:
     """Open a trajectory .h5 (and its .json), checking that they agree with each other and,
-    where given, with the env id, obs mode and control mode they will be used with."""
+    where given, with the env id, obs mode, control mode and action width they will be used
+    with (each episode's content is checked as it is read: Trajectories.episode)."""
     import rlman_ms
 
     h5_path = Path(path)
@@ -96,6 +138,9 @@ def load_trajectories(path, env_id: Optional[str] = None, obs_mode: Optional[str
         h5.close()
         raise DemoFileError(f"{h5_path} holds {file_env} demos, not {bare_env_id(env_id)}")
     episodes = meta["episodes"]
+    if not isinstance(episodes, list) or not all(isinstance(e, dict) and "episode_id" in e for e in episodes):
+        h5.close()
+        raise DemoFileError(f"{json_path}: 'episodes' must be a list of records with an episode_id")
     missing = [e["episode_id"] for e in episodes if f"traj_{e['episode_id']}" not in keys]
     if missing or len(keys) != len(episodes):
         h5.close()
@@ -103,7 +148,11 @@ def load_trajectories(path, env_id: Optional[str] = None, obs_mode: Optional[str
             f"{json_path} does not match {h5_path.name}: {len(episodes)} episodes in the json, "
             f"{len(keys)} in the h5" + (f", missing traj_{missing[0]}" if missing else ""))
     for e in episodes:
-        n = h5[f"traj_{e['episode_id']}"]["actions"].shape[0]
+        try:
+            n = h5[f"traj_{e['episode_id']}"]["actions"].shape[0]
+        except (OSError, RuntimeError, KeyError) as err:
+            h5.close()
+            raise DemoFileError(f"{h5_path}: episode {e['episode_id']} is unreadable ({err})") from None
         if "elapsed_steps" in e and e["elapsed_steps"] != n:
             h5.close()
             raise DemoFileError(f"{json_path} does not match {h5_path.name}: episode {e['episode_id']} has "
@@ -119,14 +168,19 @@ def load_trajectories(path, env_id: Optional[str] = None, obs_mode: Optional[str
         h5.close()
         raise DemoFileError(f"{h5_path} holds {file_obs!r} observations, the env uses {obs_mode!r}; "
                             f"convert it with python -m rlman_ms.replay --traj-path {h5_path} -o {obs_mode} --save-traj")
-    return Trajectories(h5_path, file_env, meta["env_info"]["env_kwargs"], file_control, file_obs, episodes, h5)
+    return Trajectories(h5_path, file_env, meta["env_info"]["env_kwargs"], file_control, file_obs, episodes, h5, action_dim)
+
+
+def _action_dim(env) -> int:
+    return int(env.unwrapped._orig_single_action_space.shape[-1])
 
 
 def load_transitions(path, env) -> dict:
     """Flat transitions (obs, action, reward, next_obs, done) of a trajectory file, checked
     against env (a ManiSkill env, possibly wrapped). obs must be flat state vectors."""
     u = env.unwrapped
-    traj = load_trajectories(path, env_id=u.spec.id if u.spec else None, obs_mode=u.obs_mode, control_mode=u.control_mode)
+    traj = load_trajectories(path, env_id=u.spec.id if u.spec else None, obs_mode=u.obs_mode, control_mode=u.control_mode,
+                             action_dim=_action_dim(env))
     obs, act, rew, nxt, done = [], [], [], [], []
     try:
         for i in range(len(traj)):
@@ -134,8 +188,9 @@ def load_transitions(path, env) -> dict:
             if "obs" not in ep or isinstance(ep["obs"], dict):
                 raise DemoFileError(f"{traj.path}: transitions need flat state observations (obs_mode='state')")
             o, a = ep["obs"], ep["actions"]
-            if o.shape[0] != a.shape[0] + 1:
-                raise DemoFileError(f"{traj.path}: episode {i} has {o.shape[0]} observations for {a.shape[0]} actions")
+            if obs and o.shape[1:] != obs[0].shape[1:]:
+                raise DemoFileError(f"{traj.path}: episode {traj.episodes[i]['episode_id']} has observations of width "
+                                    f"{o.shape[1:]}, the first episode {obs[0].shape[1:]}")
             obs.append(o[:-1]); nxt.append(o[1:]); act.append(a)
             rew.append(ep["rewards"] if "rewards" in ep else np.zeros(len(a), np.float32))
             d = ep["terminated"] | ep["truncated"]
@@ -160,7 +215,7 @@ def load_goal_transitions(path, env) -> dict:
     if not isinstance(env, GoalEnvWrapper):
         raise TypeError("load_goal_transitions needs a GoalEnvWrapper env (rlman_ms.learning.make_env(..., kind='goal'))")
     u = env.unwrapped
-    traj = load_trajectories(path, env_id=u.spec.id if u.spec else None, control_mode=u.control_mode)
+    traj = load_trajectories(path, env_id=u.spec.id if u.spec else None, control_mode=u.control_mode, action_dim=_action_dim(env))
     keys = ("observation", "achieved_goal", "desired_goal")
     out = {k: [] for k in (*keys, *(f"next_{k}" for k in keys), "action", "reward", "done", "success")}
     try:
@@ -188,28 +243,57 @@ def load_goal_transitions(path, env) -> dict:
 
 def convert(path, control_mode: str, obs_mode: str = "state", out_dir=None) -> Path:
     """Convert a trajectory file to another control (and obs) mode with ManiSkill's replay tool,
-    in a fresh process; returns the new .h5 (beside the input, or in out_dir). Reuses an
-    earlier conversion."""
+    in a fresh process; returns the new .h5 (beside the input, or in out_dir).
+
+    The tool writes into a staging folder; the result is moved into place only once it holds
+    every episode of the source, and a manifest beside it records the source's checksum and
+    episode count. An earlier conversion is reused only when its manifest matches the source
+    as it is now and the file loads with all its episodes; otherwise it is redone."""
+    import os
     import shutil
     import subprocess
     import sys
 
+    from rlman_ms.utils.files import atomic_write_json, sha256, staging_dir
+
     src = Path(path)
-    load_trajectories(src).close()  # the checks, with clear errors, before the tool runs
-    if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
+    with load_trajectories(src) as traj:  # the checks, with clear errors, before the tool runs
+        episodes = len(traj)
+    dest = Path(out_dir) if out_dir is not None else src.parent
+    target = dest / f"{src.stem}.{obs_mode}.{control_mode}.physx_cpu.h5"
+    manifest_path = target.with_suffix(".manifest.json")
+    manifest = dict(source=src.name, source_sha256=sha256(src), episodes=episodes, control_mode=control_mode, obs_mode=obs_mode)
+    if _conversion_reusable(target, manifest_path, manifest):
+        return target
+    manifest_path.unlink(missing_ok=True)  # from here on, what is at target is not trusted
+    with staging_dir(dest) as tmp:
         for p in (src, src.with_suffix(".json")):
-            if not (out_dir / p.name).is_file():
-                shutil.copy(p, out_dir / p.name)
-        src = out_dir / src.name
-    target = src.with_name(f"{src.stem}.{obs_mode}.{control_mode}.physx_cpu.h5")
-    if not target.is_file():
-        cmd = [sys.executable, "-m", "rlman_ms.replay", "--traj-path", str(src), "-o", obs_mode, "-c", control_mode, "--save-traj"]
+            shutil.copy(p, tmp / p.name)  # the tool writes beside its input
+        cmd = [sys.executable, "-m", "rlman_ms.replay", "--traj-path", str(tmp / src.name), "-o", obs_mode, "-c", control_mode, "--save-traj"]
         done = subprocess.run(cmd, capture_output=True, text=True)
-        if done.returncode != 0 or not target.is_file():
+        produced = tmp / target.name
+        if done.returncode != 0 or not produced.is_file():
             raise DemoFileError(f"converting {src} to {control_mode} failed:\n{done.stderr[-2000:]}")
+        with load_trajectories(produced, control_mode=control_mode) as out:
+            if len(out) != episodes:
+                raise DemoFileError(f"converting {src} to {control_mode}: {len(out)} of its {episodes} episodes replayed "
+                                    "successfully; the rest failed in the new control mode")
+        os.replace(produced.with_suffix(".json"), target.with_suffix(".json"))
+        os.replace(produced, target)
+    atomic_write_json(manifest_path, manifest)
     return target
+
+
+def _conversion_reusable(target: Path, manifest_path: Path, manifest: dict) -> bool:
+    if not (target.is_file() and manifest_path.is_file()):
+        return False
+    try:
+        if json.loads(manifest_path.read_text()) != manifest:
+            return False
+        with load_trajectories(target, control_mode=manifest["control_mode"]) as traj:
+            return len(traj) == manifest["episodes"]
+    except (DemoFileError, json.JSONDecodeError, OSError):
+        return False
 
 
 def _index_state(states, t):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import rlman_ms
 from rlman_ms.demos.generate import generate
+from rlman_ms.utils.files import atomic_write_text
 
 CONVERSIONS = (("pd_ee_delta_pos", []), ("pd_ee_delta_pose", []), ("pd_joint_delta_pos", []), ("env states", ["--use-env-states"]))
 
@@ -33,14 +34,19 @@ def main(argv=None) -> int:
     parser.add_argument("--num-episodes", type=int, default=50)
     parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS))
     parser.add_argument("--root", default="demos")
+    parser.add_argument("--overwrite", action="store_true", help="replace the trajectories already under --root")
     args = parser.parse_args(argv)
+    unknown = [e for e in args.env_ids if e not in rlman_ms.ENV_IDS]
+    if unknown:
+        parser.error(f"unknown env ids {unknown}: rlman_ms envs are {list(rlman_ms.ENV_IDS)}")
+    existing = [str(Path(args.root) / e / "scripted" / "trajectory.h5") for e in args.env_ids
+                if (Path(args.root) / e / "scripted" / "trajectory.h5").exists()]
+    if existing and not args.overwrite:
+        parser.exit(2, f"{parser.prog}: error: {existing[0]} exists (and {len(existing) - 1} more); pass --overwrite to rebuild\n")
     rows = []
     for env_id in args.env_ids:
         out = Path(args.root) / env_id / "scripted"
-        out.mkdir(parents=True, exist_ok=True)
-        for old in out.glob("trajectory*"):
-            old.unlink()
-        res = generate(env_id, args.num_episodes, out)
+        res = generate(env_id, args.num_episodes, out, overwrite=args.overwrite)
         h5 = out / "trajectory.h5"
         cells = []
         for target, extra in CONVERSIONS:
@@ -54,8 +60,7 @@ def main(argv=None) -> int:
         print(rows[-1], flush=True)
     head = ("| task | expert kept / tried | -> pd_ee_delta_pos | -> pd_ee_delta_pose | -> pd_joint_delta_pos | "
             "replay from env states | files |\n|---|---|---|---|---|---|---|")
-    report = Path(args.root) / "REPORT.md"
-    report.write_text("Demonstrations: recorded in pd_joint_pos with env states (default randomisation, "
+    report = atomic_write_text(Path(args.root) / "REPORT.md", "Demonstrations: recorded in pd_joint_pos with env states (default randomisation, "
                       "attach grasp), replayed with python -m mani_skill.trajectory.replay_trajectory "
                       "-o state -c <mode> --save-traj.\n\n" + head + "\n" + "\n".join(rows) + "\n")
     print(report.read_text())

@@ -6,7 +6,6 @@ variables), volume "full", both grasp modes where they apply.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 import gymnasium as gym
@@ -15,6 +14,7 @@ from tqdm import tqdm
 import rlman_ms
 from rlman_ms.demos.generate import GRASP_TASKS
 from rlman_ms.experts import make_expert
+from rlman_ms.utils.files import atomic_write_json
 
 
 def success_rate(env_id: str, episodes: int, grasp_mode=None, randomization="E6") -> tuple[int, list]:
@@ -43,7 +43,7 @@ def success_rate(env_id: str, episodes: int, grasp_mode=None, randomization="E6"
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS))
+    parser.add_argument("--env-ids", nargs="*", default=list(rlman_ms.ENV_IDS), choices=list(rlman_ms.ENV_IDS), metavar="ENV_ID")
     parser.add_argument("--json", help="write the results here too")
     args = parser.parse_args(argv)
     rows, results = [], {}
@@ -55,8 +55,7 @@ def main(argv=None) -> int:
             print(rows[-1], flush=True)
     print("| task | grasp mode | expert success, E6, full volume |\n|---|---|---|\n" + "\n".join(rows))
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+        atomic_write_json(args.json, results)
     return 0
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from tqdm import tqdm
 import rlman_ms
 from rlman_ms.demos import ENV_PREFIX
 from rlman_ms.experts import make_expert
+from rlman_ms.utils.files import atomic_write_text, staging_dir
 
 SETTLE_STEPS = 3
 GRASP_TASKS = ("RlmanPickRail-v1", "RlmanPickPlaceRail-v1", "RlmanRetrieveRailKidney-v1", "RlmanPickPlaceRailObstacles-v1")
@@ -37,12 +39,36 @@ def env_kwargs_for(env_id: str, randomization=None, volume="full", grasp_mode=No
 
 
 def generate(env_id: str, num_episodes: int, out_dir: Path, randomization=None, volume="full", grasp_mode=None,
-             save_video=False, seed=0, max_attempts=None) -> dict:
-    from mani_skill.utils.wrappers.record import RecordEpisode
-
+             save_video=False, seed=0, max_attempts=None, overwrite=False) -> dict:
+    """Record num_episodes successful expert episodes into out_dir/trajectory.{h5,json}. The
+    files are written in a staging folder and moved into place only when complete, so an
+    interrupted run leaves what was there intact; an existing trajectory is replaced only with
+    overwrite=True (FileExistsError otherwise)."""
     if env_id not in rlman_ms.ENV_IDS:
         raise ValueError(f"unknown env id {env_id!r}: rlman_ms envs are {list(rlman_ms.ENV_IDS)}")
+    if not isinstance(num_episodes, int) or isinstance(num_episodes, bool) or num_episodes < 1:
+        raise ValueError(f"num_episodes must be a positive integer, got {num_episodes!r}")
     kwargs = env_kwargs_for(env_id, randomization, volume, grasp_mode)
+    out_dir = Path(out_dir)
+    existing = [p for p in (out_dir / "trajectory.h5", out_dir / "trajectory.json") if p.exists()]
+    if existing and not overwrite:
+        raise FileExistsError(f"{existing[0]} exists; pass overwrite=True (--overwrite) to replace it")
+    with staging_dir(out_dir) as tmp:
+        result = _record(env_id, kwargs, num_episodes, tmp, save_video, seed, max_attempts)
+        if result["kept"] == 0:
+            raise RuntimeError(f"{env_id}: the expert succeeded in none of {result['tried']} episodes; nothing written")
+        _mark_env_id(tmp / "trajectory.json")
+        os.replace(tmp / "trajectory.h5", out_dir / "trajectory.h5")
+        os.replace(tmp / "trajectory.json", out_dir / "trajectory.json")
+        for video in tmp.glob("*.mp4"):
+            os.replace(video, out_dir / video.name)
+    result["path"] = str(out_dir / "trajectory.h5")
+    return result
+
+
+def _record(env_id, kwargs: dict, num_episodes, out_dir: Path, save_video, seed, max_attempts) -> dict:
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
     # (the renderer stays on, so the replay tool can convert these files to rgb observations)
     env = gym.make(env_id, **kwargs, **(dict(render_mode="rgb_array") if save_video else {}))
     max_steps = gym.spec(env_id).max_episode_steps
@@ -78,8 +104,7 @@ def generate(env_id: str, num_episodes: int, out_dir: Path, randomization=None, 
             failed_seeds.append(episode_seed)
     bar.close()
     env.close()
-    _mark_env_id(out_dir / "trajectory.json")
-    return dict(env_id=env_id, kept=kept, tried=tried, failed_seeds=failed_seeds, path=str(out_dir / "trajectory.h5"))
+    return dict(env_id=env_id, kept=kept, tried=tried, failed_seeds=failed_seeds)
 
 
 def _mark_env_id(json_path: Path):
@@ -89,7 +114,7 @@ def _mark_env_id(json_path: Path):
     env_id = meta["env_info"]["env_id"]
     if not env_id.startswith(ENV_PREFIX):
         meta["env_info"]["env_id"] = ENV_PREFIX + env_id
-    json_path.write_text(json.dumps(meta, indent=2))
+    atomic_write_text(json_path, json.dumps(meta, indent=2))
 
 
 def main(argv=None) -> int:
@@ -102,13 +127,19 @@ def main(argv=None) -> int:
     parser.add_argument("--save-video", action="store_true")
     parser.add_argument("--seed", type=int, default=0, help="first episode seed")
     parser.add_argument("--out", default=None, help="output folder (default demos/<env-id>/scripted)")
+    parser.add_argument("--overwrite", action="store_true", help="replace a trajectory already in the output folder")
     args = parser.parse_args(argv)
+    if args.num_episodes < 1:
+        parser.error(f"--num-episodes must be at least 1, got {args.num_episodes}")
     rand = args.randomization
     if rand is not None and "," in rand:
         rand = [v.strip() for v in rand.split(",") if v.strip()]
     out = Path(args.out) if args.out else Path("demos") / args.env_id / "scripted"
-    out.mkdir(parents=True, exist_ok=True)
-    result = generate(args.env_id, args.num_episodes, out, rand, args.volume, args.grasp_mode, args.save_video, args.seed)
+    try:
+        result = generate(args.env_id, args.num_episodes, out, rand, args.volume, args.grasp_mode, args.save_video,
+                          args.seed, overwrite=args.overwrite)
+    except (FileExistsError, ValueError) as e:
+        parser.exit(2, f"{parser.prog}: error: {e}\n")
     print(f"{result['env_id']}: kept {result['kept']} successful episodes of {result['tried']} tried -> {result['path']}")
     if result["failed_seeds"]:
         print(f"expert failed on seeds {result['failed_seeds']}")

@@ -19,11 +19,51 @@ from mani_skill.utils.structs.types import DefaultMaterialsConfig, SceneConfig, 
 from rlman_ms import geometry as geo
 from rlman_ms import randomization as rnd
 from rlman_ms.robot import kinematics as kin
-from rlman_ms.robot.psm import DVRKPSM, home_qpos
+from rlman_ms.robot.psm import CONTROL_MODES, DVRKPSM, home_qpos
 
 # Number of uniforms each variable draws at every reset, drawn in this order whether or not the
 # variable is randomised, so toggling one variable never changes the others' values.
 _DRAWS = (("tool_pos", 4), ("target", 4), ("rail_pos", 3), ("rail_orientation", 3), ("grasp_site", 1))
+
+
+OPTION_RANGES = dict(
+    workspace_half_size=(0.005, geo.WORKSPACE_HALF_SIZE),
+    step_size=(0.0005, 0.01),
+    success_threshold=(0.0005, 0.01),
+)
+"""Allowed values (metres, inclusive) of the geometry options. omega beyond 5 cm samples targets
+the PSM cannot reach from its RCM (facts: +-5 cm needs up to 50 deg of pitch, the limit is 53);
+sigma beyond 1 cm per 50 ms step outruns the joints' speed; a success radius beyond 1 cm is
+wider than the rail's width and the grasp sensor's range."""
+
+
+def metres_option(name: str, value) -> float:
+    """A geometry option as a float, or a ValueError naming it, its value and OPTION_RANGES."""
+    lo, hi = OPTION_RANGES[name]
+    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if not number or not np.isfinite(value) or not lo <= float(value) <= hi:
+        raise ValueError(f"{name} must be a number of metres in [{lo}, {hi}], got {value!r}")
+    return float(value)
+
+
+def _check_modes(kwargs: dict, reward_modes: Sequence[str]) -> None:
+    """ManiSkill's own checks of these modes are assertions (gone under python -O) or
+    NotImplementedError: a ValueError naming the valid values instead."""
+    from mani_skill.envs.utils.observations import ALL_VISUAL_TEXTURES
+
+    control_mode = kwargs.get("control_mode")
+    if control_mode is not None and control_mode not in CONTROL_MODES:
+        raise ValueError(f"unknown control_mode {control_mode!r}: valid modes are {list(CONTROL_MODES)}")
+    reward_mode = kwargs.get("reward_mode")
+    if reward_mode is not None and reward_mode not in reward_modes:
+        raise ValueError(f"unknown reward_mode {reward_mode!r}: valid modes are {list(reward_modes)}")
+    obs_mode = kwargs.get("obs_mode")
+    if obs_mode is not None:
+        whole = ("state", "state_dict", "none", "sensor_data", "rgbd", "pointcloud")
+        parts = ("state", "state_dict", "none", "pointcloud", *ALL_VISUAL_TEXTURES)
+        if not isinstance(obs_mode, str) or (obs_mode not in whole and not all(p in parts for p in obs_mode.split("+"))):
+            raise ValueError(f"unknown obs_mode {obs_mode!r}: valid modes are {list(whole)} or textures "
+                             f"{list(ALL_VISUAL_TEXTURES)} joined by '+' (e.g. 'rgb+depth', 'state+rgb')")
 
 
 class RlmanBaseEnv(BaseEnv):
@@ -57,14 +97,12 @@ class RlmanBaseEnv(BaseEnv):
     ):
         if robot_uids != "dvrk_psm":
             raise ValueError(f"unknown robot_uids {robot_uids!r}: rlman tasks support only {self.SUPPORTED_ROBOTS}")
+        _check_modes(kwargs, self.SUPPORTED_REWARD_MODES)
         self.randomized = rnd.parse_randomization(randomization, self.TASK_VARIABLES, self.DEFAULT_RANDOMIZATION)
         self.volume = rnd.check_volume(volume)
-        for name, value in (("workspace_half_size", workspace_half_size), ("step_size", step_size), ("success_threshold", success_threshold)):
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number of metres, got {value!r}")
-        self.workspace_half_size = float(workspace_half_size)
-        self.step_size = float(step_size)
-        self.success_threshold = float(success_threshold)
+        self.workspace_half_size = metres_option("workspace_half_size", workspace_half_size)
+        self.step_size = metres_option("step_size", step_size)
+        self.success_threshold = metres_option("success_threshold", success_threshold)
         self.point_lo, self.point_hi = rnd.point_box(self.workspace_half_size)
         self.tool_lo, self.tool_hi = rnd.point_box(self.workspace_half_size, geo.TOOL_START_MIN_HEIGHT)
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
@@ -273,25 +311,52 @@ class RlmanBaseEnv(BaseEnv):
 
     # ------------------------------------------------------------------ input checks
     def step(self, action):
-        self._check_action(action)
-        return super().step(action)
+        return super().step(self._checked_action(action))
 
-    def _check_action(self, action):
+    def _checked_action(self, action):
+        """The action as a float tensor on the env's device, or a ValueError that names what is
+        wrong with it, raised before anything in the env changes. Out-of-range values (inf
+        included) are left to the agent, which clips them (rlman_ms.robot.psm.DVRKPSM)."""
         if action is None:
-            return
+            return None
         if isinstance(action, dict):
-            action = action.get("action", None)
-            if action is None:
-                return
-        if not isinstance(action, (np.ndarray, torch.Tensor)):
-            action = np.asarray(action, dtype=np.float32)
-        single = tuple(self._orig_single_action_space.shape)
-        shape = tuple(action.shape)
-        if shape != single and shape != (self.num_envs, *single):
+            if "action" not in action:
+                raise ValueError(f"a dict action needs the keys 'control_mode' and 'action', got {sorted(action)}")
+            mode = action.get("control_mode", self.control_mode)
+            if mode not in self.agent.supported_control_modes:
+                raise ValueError(f"unknown control_mode {mode!r} in the action: valid modes are {list(self.agent.supported_control_modes)}")
+            shape = self._action_shape(mode) if mode == self.control_mode else None
+            return dict(action, action=self._as_action_tensor(action["action"], shape, mode))
+        return self._as_action_tensor(action, self._action_shape(self.control_mode), self.control_mode)
+
+    def _action_shape(self, control_mode: str) -> tuple:
+        return tuple(self._orig_single_action_space.shape)
+
+    def _as_action_tensor(self, action, single: Optional[tuple], control_mode: str) -> torch.Tensor:
+        expected = "its action shape" if single is None else f"{single}" + (f" or {(self.num_envs, *single)}" if self.num_envs > 1 else "")
+        tensor, dtype = _real_tensor(action, self.device)
+        if tensor is None:
             raise ValueError(
-                f"action has shape {shape}; control mode {self.control_mode!r} expects {single}"
-                + (f" or {(self.num_envs, *single)}" if self.num_envs > 1 else "")
-            )
-        nan = torch.isnan(action).any() if isinstance(action, torch.Tensor) else np.isnan(action).any()
-        if nan:
-            raise ValueError("action contains NaN")
+                f"action must be real numbers (a numpy array, torch tensor, list or tuple) of shape {expected} "
+                f"for control mode {control_mode!r}; got {type(action).__name__}" + (f" of dtype {dtype}" if dtype else ""))
+        if single is not None and tuple(tensor.shape) not in (single, (self.num_envs, *single)):
+            raise ValueError(f"action has shape {tuple(tensor.shape)}; control mode {control_mode!r} expects {expected}")
+        if bool(torch.isnan(tensor).any()):
+            raise ValueError(f"action contains NaN: {action}")
+        return tensor
+
+
+def _real_tensor(action, device) -> tuple[Optional[torch.Tensor], Optional[str]]:
+    """(float32 tensor on device, None) for an array-like of real numbers (any int or float
+    dtype); (None, its dtype or None) for anything else (bools, complex numbers, strings)."""
+    if isinstance(action, torch.Tensor):
+        if action.is_complex() or action.dtype == torch.bool:
+            return None, str(action.dtype)
+        return action.to(device=device, dtype=torch.float32), None
+    try:
+        array = np.asarray(action)
+    except (TypeError, ValueError):  # ragged sequences
+        return None, None
+    if array.dtype.kind not in "iuf":
+        return None, str(array.dtype)
+    return torch.as_tensor(array.astype(np.float32, copy=False), device=device), None

@@ -4,9 +4,13 @@ the grasp site of the episode, and the two grasp modes.
 Grasp modes (`grasp_mode`):
 - "attach", the paper's Static+: the rail is grasped when the commanded jaw opening is below
   0.25 of full and the proximity check between the jaws sees the rail (a grasp site within
-  4 mm of the point between the jaw tips). While grasped it keeps its pose relative to the
-  jaws (re-imposed before every physics substep, with the jaws' velocity); opening past the
-  threshold releases it, and it falls and settles under physics.
+  4 mm of the point between the jaw tips). While grasped, the rail keeps its pose relative to the
+  jaws by a velocity servo: before every physics substep it is given the velocity that carries it
+  with the jaws plus a capped pull back to its held pose. It stays a dynamic body, so the table,
+  the kidney and the obstacles stop it like any other; held back 6 mm from its held pose, it has
+  slipped out of the jaws and is released. The jaws pass through the rail's posts (the hold is the
+  attachment's; jaw contacts on the post would fight it) but meet the spine and plate below, so a
+  tool pressed down with the rail stands on it. Opening past the threshold releases the rail.
 - "physical": no attachment; the rail is held only by the jaws' contact and friction, and
   counts as grasped while both jaws press on it.
 """
@@ -21,7 +25,7 @@ from rlman_ms import geometry as geo
 from rlman_ms import randomization as rnd
 from rlman_ms.envs.base import RlmanBaseEnv
 from rlman_ms.objects.rail import PAFRail
-from rlman_ms.utils.quat import quat_conj, quat_mul, quat_rotate
+from rlman_ms.utils.quat import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 
 GRASP_MODES = ("attach", "physical")
 GRASP_JAW_THRESHOLD = 0.25
@@ -30,12 +34,28 @@ GRASP_SENSOR_RANGE = 0.004
 """The proximity sensor between the jaws sees a grasp site within 4 mm of the jaw-tip point."""
 CONTACT_FORCE_THRESHOLD = 1e-3
 """Newtons of jaw-on-rail force that count as touching (physical mode)."""
+GRASP_SLIP_DISTANCE = 0.006
+"""A held rail this far from its held pose (metres) has slipped out of the jaws: released."""
+ATTACH_MAX_CORRECTION_SPEED = 0.1
+"""m/s: the attachment's pull towards the held pose moves the rail at most 0.5 mm per 5 ms
+substep, half the 1 mm contact offset, so PhysX sees every contact before the rail reaches it."""
+ATTACH_MAX_CORRECTION_TURN = 2.0
+"""rad/s: the same for the turn (0.5 mm at the rail's 48 mm half length)."""
+JAW_POST_NO_COLLISION_BIT = 28
+"""Collision group 2 bit shared by the jaws and the rail's posts in attach mode: PhysX skips
+contacts between shapes that share a group-2 bit (ManiSkill uses bits 29-31 for its own)."""
 FIXED_RAIL_XY = (0.015, -0.01)
 RAIL_DROP = 0.0015
-"""A flat rail starts this far above the table and settles in the first steps: beyond the
-1 mm contact offset, so PhysX keeps no contact cache from the previous episode and the same
-seed gives exactly the same episode."""
+"""The rail starts this far above the table (flat, at rest) and settles in the first steps:
+clear of the 1 mm contact offset, so the contacts of the previous episode are not carried into
+the first steps and the same seed gives the same episode in a reused env (to float32 rounding;
+a tumbling drop of a tilted rail turned such differences into millimetres)."""
 FIXED_GRASP_SITE = 3
+
+
+def _capped(v: torch.Tensor, limit: float) -> torch.Tensor:
+    """Vectors v (B, 3) shortened to at most limit (direction kept)."""
+    return v * (limit / torch.linalg.norm(v, dim=-1, keepdim=True).clamp_min(limit))
 
 
 class RailTaskMixin:
@@ -57,11 +77,13 @@ class RailTaskMixin:
             else:
                 xy = torch.tensor(FIXED_RAIL_XY).expand(b, 2)
             if "rail_orientation" in self.randomized:
-                q = rnd.sample_rail_orientation(u["rail_orientation"])
-                z = self.rail.rest_height(q)  # lifted clear of the table; it settles under physics
+                # Started at rest, not dropped tilted: PhysX's contact handling depends on the
+                # scene's history, and a tumbling rail turned that into episodes that differed
+                # by up to a millimetre for the same seed in one env.
+                q = rnd.rest_orientation(rnd.sample_rail_orientation(u["rail_orientation"]))
             else:
                 q = torch.tensor([1.0, 0.0, 0.0, 0.0]).expand(b, 4)
-                z = torch.full((b,), geo.TABLE_TOP_Z + RAIL_DROP)
+            z = torch.full((b,), geo.TABLE_TOP_Z + RAIL_DROP)
             pose = Pose.create_from_pq(torch.cat([xy, z[:, None]], dim=1), q) if fixed_pose is None else fixed_pose
             self.rail.actor.set_pose(pose)
             self.rail.actor.set_linear_velocity(torch.zeros(b, 3))
@@ -120,9 +142,11 @@ class RlmanRailGraspEnv(RailTaskMixin, RlmanBaseEnv):
         if self.grasp_mode == "physical":
             # A friction grasp of a 6 g rail on a 3.2 mm post needs the jaw drives and contacts
             # solved to convergence: at 20 iterations the squeeze reaches a third of the jaws'
-            # 0.16 N m and the rail swings out; 60 / 10 hold it within 1 mm and 2 deg.
+            # 0.16 N m and the rail swings out; 60 / 10 hold it within 1 mm and 2 deg. 20 velocity
+            # iterations: with 10, a rail pinched between the jaws and the table under the tool's
+            # full push was shot through the table (1 of 15 press tests, tests/test_grasp.py).
             config.scene_config.solver_position_iterations = 60
-            config.scene_config.solver_velocity_iterations = 10
+            config.scene_config.solver_velocity_iterations = 20
         return config
 
     def _load_scene(self, options: dict):
@@ -133,6 +157,19 @@ class RlmanRailGraspEnv(RailTaskMixin, RlmanBaseEnv):
         self._rel_p = torch.zeros(b, 3, device=self.device)
         self._rel_q = torch.zeros(b, 4, device=self.device)
         self._rel_q[:, 0] = 1.0
+        self._gravity = torch.as_tensor(self.sim_config.scene_config.gravity, dtype=torch.float32, device=self.device)
+        if self.grasp_mode == "attach":
+            # The attachment holds the rail by its post; jaw contacts on the post would fight
+            # that hold (the jaws are compliant and their friction turns the post), so the jaws
+            # pass through the posts. They still meet the spine and plate below the posts (so a
+            # tool pressed down with the rail stands on it) and everything else collides as usual.
+            for link in self.agent.jaw_links:
+                link.set_collision_group_bit(group=2, bit_idx=JAW_POST_NO_COLLISION_BIT, bit=1)
+            for body in self.rail.actor._bodies:
+                for shape in self.rail.post_shapes(body):
+                    groups = shape.get_collision_groups()
+                    groups[2] |= 1 << JAW_POST_NO_COLLISION_BIT
+                    shape.set_collision_groups(groups)
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         super()._initialize_episode(env_idx, options)
@@ -164,7 +201,11 @@ class RlmanRailGraspEnv(RailTaskMixin, RlmanBaseEnv):
         rel_q = quat_mul(inv_q, rail.q)
         self._rel_p = torch.where(start[:, None], rel_p, self._rel_p)
         self._rel_q = torch.where(start[:, None], rel_q, self._rel_q)
-        self._attached = (self._attached | start) & closed
+        # A held rail that something stops (the table, the kidney, an obstacle) while the jaws
+        # go on slips out of the grasp once it is GRASP_SLIP_DISTANCE from where it was held.
+        _, pos_err, _ = self._held_pose_error(tcp, rail)
+        slipped = torch.linalg.norm(pos_err, dim=1) > GRASP_SLIP_DISTANCE
+        self._attached = (self._attached & ~slipped | start) & closed
 
     def _after_control_step(self):
         if self.grasp_mode == "attach":
@@ -174,21 +215,35 @@ class RlmanRailGraspEnv(RailTaskMixin, RlmanBaseEnv):
         if self.grasp_mode == "attach":
             self._hold_attached_rail()
 
+    def _held_pose_error(self, tcp: Pose, rail: Pose) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Where the attachment holds the rail (B, 3), and the position (B, 3) and rotation-vector
+        (B, 3) errors of the rail from that pose."""
+        held_p = tcp.p + quat_rotate(tcp.q, self._rel_p)
+        held_q = quat_mul(tcp.q, self._rel_q)
+        return held_p, held_p - rail.p, quat_to_rotvec(quat_mul(held_q, quat_conj(rail.q)))
+
     def _hold_attached_rail(self):
+        """The attachment as a velocity servo: before each substep the rail gets the velocity that
+        carries it with the jaws (the tcp's motion at its held pose) plus a correction towards the
+        held pose, capped so the rail never moves into a surface faster than PhysX makes contacts
+        for it. The rail stays a dynamic body: the table, the kidney and the obstacles stop it as
+        they stop any body, and a rail that is held back slips out of the grasp
+        (_update_attachment)."""
         mask = self._attached
         if not bool(mask.any()):
             return
         if self.gpu_sim_enabled:
             self.scene._gpu_fetch_all()  # tcp poses are only fetched once per control step otherwise
         tcp = self.agent.tcp.pose
-        p = tcp.p + quat_rotate(tcp.q, self._rel_p)
-        q = quat_mul(tcp.q, self._rel_q)
+        held_p, pos_err, rot_err = self._held_pose_error(tcp, self.rail.pose)
+        dt = self.sim_timestep
         ang = self.agent.tcp.get_angular_velocity()
-        lin = self.agent.tcp.get_linear_velocity() + torch.linalg.cross(ang, p - tcp.p, dim=-1)
+        lin = self.agent.tcp.get_linear_velocity() + torch.linalg.cross(ang, held_p - tcp.p, dim=-1)
+        lin = lin + _capped(pos_err / dt, ATTACH_MAX_CORRECTION_SPEED) - self._gravity * dt  # gravity acts in the substep
+        ang = ang + _capped(rot_err / dt, ATTACH_MAX_CORRECTION_TURN)
         saved = self.scene._reset_mask
         self.scene._reset_mask = mask  # write only the attached envs' rails
         try:
-            self.rail.actor.set_pose(Pose.create_from_pq(p[mask], q[mask]))
             self.rail.actor.set_linear_velocity(lin[mask])
             self.rail.actor.set_angular_velocity(ang[mask])
         finally:

@@ -33,6 +33,14 @@ class PAFRail:
         corners = np.array([[x, y, z] for x in (-w, w) for y in (-l, l) for z in (0.0, h)])
         self.bbox_corners = torch.tensor(corners, dtype=torch.float32, device=dev)
 
+    @staticmethod
+    def post_shapes(body) -> list:
+        """The collision shapes of the grasp-site posts (the thin cylinders) of one rail body."""
+        import sapien.physx as physx
+
+        return [s for s in body.get_collision_shapes()
+                if isinstance(s, physx.PhysxCollisionShapeCylinder) and abs(s.radius - geo.RAIL_POST_RADIUS) < 1e-6]
+
     @property
     def pose(self):
         return self.actor.pose

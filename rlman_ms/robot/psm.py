@@ -22,6 +22,10 @@ from rlman_ms.utils.quat import quat_z_axis
 from rlman_ms.robot.controllers import PSMEEPosControllerConfig, PSMEEPoseControllerConfig
 
 
+CONTROL_MODES = ("pd_ee_delta_pos", "pd_ee_delta_pose", "pd_joint_pos", "pd_joint_delta_pos")
+"""The agent's control modes (controller keys `arm` and `gripper` in each)."""
+
+
 def home_qpos() -> np.ndarray:
     """Joint positions (6 arm + 2 jaws) that put the tcp at p_home, tool pointing down, jaws open."""
     depth = geo.RCM_HEIGHT - geo.HOME_HEIGHT
@@ -52,10 +56,19 @@ class DVRKPSM(BaseAgent):
     # PD gains sized for each joint's moving inertia; force limits are dVRK's ftmax.
     arm_stiffness = [1000.0, 1000.0, 4000.0, 2.0, 1.0, 1.0]
     arm_damping = [8.0, 8.0, 40.0, 0.004, 0.001, 0.001]
+    arm_armature = [0.0, 0.0, 0.0, 1e-5, 1e-5, 1e-5]
+    """kg m^2 of drive inertia on the roll and wrist joints, as the instrument's motors and cables
+    add to the thin tool's own (a 4 mm shaft has 5e-7 kg m^2 about its axis). Without it a contact
+    at the jaws spun the roll joint at 70 rad/s within one 5 ms substep and threw the tool 9 cm.
+    The damping of these joints is critical for it."""
     arm_force_limit = [j.effort for j in kin.PSM_DH]
-    jaw_stiffness = 2.0
-    jaw_damping = 0.002
+    jaw_stiffness = 10.0
+    jaw_damping = 0.005
     jaw_force_limit = kin.JAW_EFFORT
+    jaw_armature = 1e-6
+    """kg m^2 of rotor inertia on each jaw joint. A jaw alone (2 g, 8e-8 kg m^2 about its pivot)
+    is too light for PhysX to keep inside its limits when closed jaws are dragged over the table:
+    without it they folded back by 1.3 rad and the tool tip went 5 mm into the table."""
 
     def __init__(self, *args, ee_step_size: float = geo.DEFAULT_STEP_SIZE, rot_step_size: float = 0.1, **kwargs):
         # sigma: the largest tool step per control step, per axis (metres); and its rotation analogue.
@@ -94,24 +107,66 @@ class DVRKPSM(BaseAgent):
             rot_lower=-self.rot_step_size, rot_upper=self.rot_step_size,
             ee_link=self.ee_link_name, urdf_path=self.urdf_path, **common,
         )
-        return dict(
-            pd_ee_delta_pos=dict(arm=arm_pd_ee_delta_pos, gripper=gripper),
-            pd_ee_delta_pose=dict(arm=arm_pd_ee_delta_pose, gripper=deepcopy(gripper)),
-            pd_joint_pos=dict(arm=arm_pd_joint_pos, gripper=deepcopy(gripper)),
-            pd_joint_delta_pos=dict(arm=arm_pd_joint_delta_pos, gripper=deepcopy(gripper)),
-        )
+        arms = dict(pd_ee_delta_pos=arm_pd_ee_delta_pos, pd_ee_delta_pose=arm_pd_ee_delta_pose,
+                    pd_joint_pos=arm_pd_joint_pos, pd_joint_delta_pos=arm_pd_joint_delta_pos)
+        return {mode: dict(arm=arms[mode], gripper=deepcopy(gripper)) for mode in CONTROL_MODES}
 
     def set_action(self, action):
         # BaseAgent checks NaN with numpy on a torch tensor (a warning per step, CPU only).
+        action = torch.as_tensor(action, dtype=torch.float32, device=self.device)
         if torch.isnan(action).any():
             raise ValueError(f"action contains NaN: {action}")
-        self.controller.set_action(action)
+        self.controller.set_action(self._clipped(action))
+
+    def _clipped(self, action: torch.Tensor) -> torch.Tensor:
+        """action clipped to the controller's action space, so that no value (inf included)
+        reaches a controller outside its bounds: the normalised parts to [-1, 1] (as ManiSkill
+        clips them), pd_joint_pos's joint targets to the joint limits (ManiSkill does not clip
+        those), and the pose controller's rotation part by its length as ManiSkill does, first
+        brought to a finite length in the same direction (ManiSkill's norm turned an inf into
+        NaN and a 1e38 into no turn at all)."""
+        bounds = getattr(self.controller, "_rlman_bounds", None)
+        if bounds is None:
+            bounds = self.controller._rlman_bounds = self._action_bounds(self.controller)
+        low, high, rotation = bounds
+        out = torch.maximum(torch.minimum(action, high), low)
+        for start in rotation:
+            rot = action[..., start:start + 3]
+            inf = torch.isinf(rot)
+            rot = torch.where(inf.any(-1, keepdim=True), torch.where(inf, torch.sign(rot), torch.zeros_like(rot)), rot)
+            largest = rot.abs().amax(-1, keepdim=True)
+            rot = torch.where(largest > 1, rot / largest.clamp_min(1.0), rot)  # length now within [1, sqrt 3]
+            out = torch.cat([out[..., :start], rot, out[..., start + 3:]], dim=-1)
+        return out
+
+    def _action_bounds(self, controller):
+        """(low, high, rotation starts) of a controller's flat action: the bounds of its action
+        space, open (+-inf) on the rotation parts of pose controllers, which are clipped by
+        length instead."""
+        from mani_skill.agents.controllers.pd_ee_pose import PDEEPoseController
+
+        space = controller.single_action_space
+        low = torch.as_tensor(space.low, dtype=torch.float32, device=self.device).clone()
+        high = torch.as_tensor(space.high, dtype=torch.float32, device=self.device).clone()
+        parts = getattr(controller, "controllers", {"arm": controller})
+        mapping = getattr(controller, "action_mapping", {"arm": (0, low.shape[0])})
+        rotation = []
+        for uid, part in parts.items():
+            if isinstance(part, PDEEPoseController):
+                start = mapping[uid][0] + 3
+                low[start:start + 3], high[start:start + 3] = -torch.inf, torch.inf
+                rotation.append(start)
+        return low, high, tuple(rotation)
 
     def _after_loading_articulation(self):
         # The dVRK arm runs gravity compensation; its links do not sag under gravity.
         for link in self.robot.links:
             for obj in link._objs:
                 obj.disable_gravity = True
+        armature = dict(zip(self.arm_joint_names, self.arm_armature), **{n: self.jaw_armature for n in self.jaw_joint_names})
+        for name, value in armature.items():
+            for joint in self.robot.joints_map[name]._objs:
+                joint.set_armature([value])
 
     def _after_init(self):
         self.tcp = sapien_utils.get_obj_by_name(self.robot.get_links(), self.ee_link_name)

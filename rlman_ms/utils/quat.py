@@ -27,6 +27,16 @@ def quat_conj(q: torch.Tensor) -> torch.Tensor:
     return q * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype, device=q.device)
 
 
+def quat_to_rotvec(q: torch.Tensor) -> torch.Tensor:
+    """Rotation vectors (..., 3) of unit quaternions q (..., 4), the shorter way round."""
+    q = torch.where(q[..., :1] < 0, -q, q)
+    xyz = q[..., 1:]
+    n = torch.linalg.norm(xyz, dim=-1, keepdim=True)
+    # 2 atan2(n, w) / n, which tends to 2 / w as n -> 0
+    scale = torch.where(n > 1e-7, 2.0 * torch.atan2(n, q[..., :1]) / n.clamp_min(1e-7), 2.0 / q[..., :1])
+    return xyz * scale
+
+
 def quat_z_axis(q: torch.Tensor) -> torch.Tensor:
     """Third column of the rotation matrix of q: the rotated z axis, (..., 3)."""
     w, x, y, z = q.unbind(-1)
