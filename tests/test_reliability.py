@@ -382,13 +382,23 @@ def test_the_replay_tool_refuses_a_missing_or_corrupt_file_in_one_line(make_path
         checked_args(["--traj-path", str(make_path(tmp_path))])
 
 
-@pytest.mark.xfail(strict=True, reason="known: a whipped wrist flings a loose rail (docs/reliability.md, open)")
 def test_a_jaw_closing_on_a_loose_rail_cannot_fling_it():
     """Found by the soak benchmark: random actions in the obstacle task's physical grasp whip the
-    wrist at 80 rad/s near a wrist limit at step 775, and the jaws fling the rail 0.4 m in one
-    step. Not fixed: a joint
-    velocity limit on the wrist stopped it but flung the rail elsewhere (a tilted tool pressed on
-    a grasp site); this test turns green when it is fixed."""
+    wrist at 80 rad/s near a wrist limit at step 775, a closing jaw is kicked to 100 rad/s in one
+    substep and flings the rail 0.4 m. The physical grasp bounds the jaws' speed (50 rad/s); and
+    the jaws close as commanded below it."""
+    import gymnasium as gym
+
+    from rlman_ms.envs.rail_base import PHYSICAL_JAW_MAX_VELOCITY
+
+    env = gym.make("RlmanPickPlaceRailObstacles-v1", obs_mode="state", render_backend="none", grasp_mode="physical")
+    robot = env.unwrapped.agent.robot
+    assert all(j.get_max_velocity() == PHYSICAL_JAW_MAX_VELOCITY for n in ("jaw_left", "jaw_right") for j in robot.joints_map[n]._objs)
+    env.reset(seed=0)
+    for _ in range(10):  # close from fully open
+        env.step(torch.tensor([[0.0, 0.0, 0.0, -1.0]]))
+    assert float(env.unwrapped.agent.jaw_opening[0]) < 0.05
+    env.close()
     from rlman_ms.soak import soak
 
     row = soak("RlmanPickPlaceRailObstacles-v1", 800, grasp_mode="physical", seed=0, progress=False)

@@ -28,6 +28,12 @@ from rlman_ms.objects.rail import PAFRail
 from rlman_ms.utils.quat import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 
 GRASP_MODES = ("attach", "physical")
+PHYSICAL_JAW_MAX_VELOCITY = 50.0
+"""rad/s, the jaws' speed bound in the physical grasp. A jaw closing on a loose rail while the
+wrist whipped near its limit was kicked to PhysX's default bound (100 rad/s) in one substep and
+flung the rail 0.4 m (soak, obstacle task, random actions; docs/reliability.md). The driven jaws
+close far slower; contact kicks in expert episodes reach 30-115 rad/s and are cut to this. The
+attach grasp holds the rail by its servo, not by the jaws' contact, and keeps PhysX's bound."""
 GRASP_JAW_THRESHOLD = 0.25
 """Static+ closes below this commanded opening (paper; the old code used 0.3)."""
 GRASP_SENSOR_RANGE = 0.004
@@ -160,6 +166,8 @@ class RlmanRailGraspEnv(RailTaskMixin, RlmanBaseEnv):
         self._rel_q = torch.zeros(b, 4, device=self.device)
         self._rel_q[:, 0] = 1.0
         self._gravity = torch.as_tensor(self.sim_config.scene_config.gravity, dtype=torch.float32, device=self.device)
+        if self.grasp_mode == "physical":
+            self.agent.limit_jaw_speed(PHYSICAL_JAW_MAX_VELOCITY)
         if self.grasp_mode == "attach":
             # The attachment holds the rail by its post; jaw contacts on the post would fight
             # that hold (the jaws are compliant and their friction turns the post), so the jaws

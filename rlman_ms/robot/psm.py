@@ -172,6 +172,12 @@ class DVRKPSM(BaseAgent):
             for joint in self.robot.joints_map[name]._objs:
                 joint.set_armature([value])
 
+    def limit_jaw_speed(self, max_velocity: float):
+        """Bound each jaw joint's speed (rad/s) in PhysX (its default bound is 100 rad/s)."""
+        for name in self.jaw_joint_names:
+            for joint in self.robot.joints_map[name]._objs:
+                joint.set_max_velocity(float(max_velocity))
+
     def _after_init(self):
         self.step_cache = StepCache()  # the env shares its own (rlman_ms.utils.cache)
         self.tcp = sapien_utils.get_obj_by_name(self.robot.get_links(), self.ee_link_name)
