@@ -1,7 +1,10 @@
 """Scripted experts, batched over num_envs.
 
 Each expert is a callable: expert(env) -> action tensor (num_envs, action_dim), computed from
-the env's current state (errors, not timers). An expert plans in its task's default control
+the env's current state (errors, not timers). It works in two parts: `observe(env)` reads what
+it needs into a dict of (num_envs, ...) tensors (and the env's scalar settings), and
+`plan(state)` turns that into the action with tensor work alone, so the batched planning runs
+without a simulator (tests/test_batched.py). An expert plans in its task's default control
 mode (`expert.control_mode`); in an env running pd_joint_pos it turns that action into the
 joint targets the EE controller would set (the same closed-form IK), which is how the demos
 are recorded."""
@@ -24,9 +27,17 @@ from rlman_ms.utils.quat import quat_mul, quat_to_matrix, quat_z_axis
 class Expert:
     control_mode = "pd_ee_delta_pos"
 
+    def observe(self, env) -> dict:
+        """What plan() needs from env: (num_envs, ...) tensors, and scalar settings."""
+        raise NotImplementedError
+
+    def plan(self, state: dict) -> torch.Tensor:
+        """The action in self.control_mode for the observed state (batched, no env access)."""
+        raise NotImplementedError
+
     def act(self, env) -> torch.Tensor:
         """The action in self.control_mode."""
-        raise NotImplementedError
+        return self.plan(self.observe(env))
 
     def __call__(self, env) -> torch.Tensor:
         mode = env.unwrapped.control_mode
@@ -44,12 +55,16 @@ def ee_to_joint_action(env, action: torch.Tensor, ee_mode: str) -> torch.Tensor:
     orientation held (tool pointing down, as every episode starts) or turned as the pose
     controller turns it (root-aligned), then solved with the closed-form IK."""
     u = env.unwrapped
-    agent = u.agent
-    q = agent.robot.get_qpos()[:, :6]
-    tcp = agent.tcp.pose
-    rcm = torch.as_tensor(geo.RCM_POS, dtype=tcp.p.dtype, device=tcp.p.device)
-    step = action[:, :3].clamp(-1, 1) * u.step_size
-    target_p = tcp.p - rcm + step
+    tcp = u.agent.tcp.pose
+    return ee_to_joint_targets(u.agent.robot.get_qpos()[:, :6], tcp.p, tcp.q, action, ee_mode, u.step_size, u.agent.rot_step_size)
+
+
+def ee_to_joint_targets(q: torch.Tensor, tcp_p: torch.Tensor, tcp_q: torch.Tensor, action: torch.Tensor, ee_mode: str,
+                        step_size: float, rot_step_size: float) -> torch.Tensor:
+    """ee_to_joint_action's tensor part: from the arm joints q (B, 6) and the tcp's world pose."""
+    rcm = torch.as_tensor(geo.RCM_POS, dtype=tcp_p.dtype, device=tcp_p.device)
+    step = action[:, :3].clamp(-1, 1) * step_size
+    target_p = tcp_p - rcm + step
     if ee_mode == "pd_ee_delta_pos":
         home = torch.as_tensor(home_qpos()[None, :6], dtype=torch.float64, device=q.device)
         rot = kin.tcp_pose_matrix(home)[:, :3, :3].to(q.dtype).expand(q.shape[0], 3, 3)
@@ -57,9 +72,9 @@ def ee_to_joint_action(env, action: torch.Tensor, ee_mode: str) -> torch.Tensor:
         rotvec = action[:, 3:6]
         norm = torch.linalg.norm(rotvec, dim=1, keepdim=True)
         # as ManiSkill's PDEEPoseController: scaled by rot_lower (-sigma_rot), so +a turns by -a sigma_rot
-        rotvec = torch.where(norm > 1, rotvec / norm.clamp_min(1e-12), rotvec) * -agent.rot_step_size
+        rotvec = torch.where(norm > 1, rotvec / norm.clamp_min(1e-12), rotvec) * -rot_step_size
         dq = matrix_to_quaternion(euler_angles_to_matrix(rotvec, "XYZ"))
-        rot = quat_to_matrix(quat_mul(dq, tcp.q))
+        rot = quat_to_matrix(quat_mul(dq, tcp_q))
     else:
         raise ValueError(f"cannot convert {ee_mode!r} actions to pd_joint_pos")
     joints = kin.inverse_kinematics(target_p, rot, q_reference=q).to(action.dtype)
@@ -82,9 +97,12 @@ def straight_step(delta_pos: torch.Tensor, step_size: float) -> torch.Tensor:
 class ReachExpert(Expert):
     """Moves the tool tip straight at env.goal_pos with the jaws open (pd_ee_delta_pos)."""
 
-    def act(self, env) -> torch.Tensor:
+    def observe(self, env) -> dict:
         u = env.unwrapped
-        arm = straight_step(u.goal_pos - u.agent.tcp_pos, u.step_size)
+        return dict(tcp=u.agent.tcp_pos, goal=u.goal_pos, step_size=u.step_size)
+
+    def plan(self, state: dict) -> torch.Tensor:
+        arm = straight_step(state["goal"] - state["tcp"], state["step_size"])
         return torch.cat([arm, torch.ones(arm.shape[0], 1, device=arm.device)], dim=1)
 
 
@@ -113,14 +131,24 @@ class PickPlaceExpert(Expert):
         wp = torch.where(far[:, None], above_goal, goal)
         return torch.where(rise[:, None], up, wp)
 
-    def act(self, env) -> torch.Tensor:
+    def observe(self, env) -> dict:
         u = env.unwrapped
         tcp, site = u.agent.tcp_pos, u.grasp_site_pos
-        grasped = u.is_grasped() & (torch.linalg.norm(site - tcp, dim=1) < GRASP_SENSOR_RANGE)
-        obstacles = hasattr(u, "travel_height")
+        state = dict(tcp=tcp, site=site, step_size=u.step_size,
+                     grasped=u.is_grasped() & (torch.linalg.norm(site - tcp, dim=1) < GRASP_SENSOR_RANGE))
+        if self.carry:
+            state["goal"] = u.goal_pos
+        if hasattr(u, "travel_height"):  # obstacles: the tool-tip heights that clear them
+            empty = torch.zeros_like(state["grasped"])
+            state["cross_z_empty"], state["cross_z_carrying"] = u.travel_height(empty), u.travel_height(~empty)
+        return state
+
+    def plan(self, state: dict) -> torch.Tensor:
+        tcp, site, grasped = state["tcp"], state["site"], state["grasped"]
+        obstacles = "cross_z_empty" in state
         # Approach: to the hover point above the site (over the obstacles if any), then down.
         hover_z = site[:, 2] + self.hover
-        cross_z = torch.maximum(hover_z, u.travel_height(torch.zeros_like(grasped))) if obstacles else hover_z
+        cross_z = torch.maximum(hover_z, state["cross_z_empty"]) if obstacles else hover_z
         lateral = torch.linalg.norm((site - tcp)[:, :2], dim=1)
         if obstacles:
             approach = self._via(tcp, site, cross_z, self.lateral_tol)
@@ -132,9 +160,9 @@ class PickPlaceExpert(Expert):
         near = torch.linalg.norm(site - tcp, dim=1) <= self.close_tol
         # Carry: the site to the goal (over the obstacles if any), or straight up.
         if self.carry:
-            goal = u.goal_pos
+            goal = state["goal"]
             if obstacles:
-                carry_delta = self._via(site, goal, u.travel_height(torch.ones_like(grasped)), 0.002) - site
+                carry_delta = self._via(site, goal, state["cross_z_carrying"], 0.002) - site
             else:
                 carry_delta = goal - site
         else:
@@ -142,7 +170,7 @@ class PickPlaceExpert(Expert):
             carry_delta[:, 2] = self.lift
         delta = torch.where(grasped[:, None], carry_delta, approach - tcp)
         delta = torch.where((near & ~grasped)[:, None], torch.zeros_like(delta), delta)
-        arm = straight_step(delta, u.step_size)
+        arm = straight_step(delta, state["step_size"])
         jaw = torch.where(grasped | near, -1.0, 1.0)[:, None]
         return torch.cat([arm, jaw], dim=1)
 
@@ -189,25 +217,32 @@ class KidneyExpert(Expert):
         normal error too, so the base is not pressed onto the surface tilted)."""
         return cls(descend_within_deg=6.0, descend_within_m=0.0025, funnel_m=0.006)
 
-    def act(self, env) -> torch.Tensor:
+    def observe(self, env) -> dict:
         u = env.unwrapped
-        tcp, site = u.agent.tcp_pos, u.grasp_site_pos
-        grasped = u.is_grasped() & (torch.linalg.norm(site - tcp, dim=1) < GRASP_SENSOR_RANGE)
+        state = self.pick.observe(env)
+        tcp_pose, rail = u.agent.tcp.pose, u.rail.pose
+        target_p, target_n = u.target_site
+        state.update(tcp_q=tcp_pose.q, arm_q=u.agent.robot.get_qpos()[:, :6], rail_p=rail.p, rail_q=rail.q,
+                     target_p=target_p, target_n=target_n, placement_rotation=u.placement_rail_rotation,
+                     kidney_top=u.kidney_top, rot_step_size=u.agent.rot_step_size, physical=u.grasp_mode == "physical")
+        return state
+
+    def plan(self, state: dict) -> torch.Tensor:
+        tcp, grasped = state["tcp"], state["grasped"]
         # Before the grasp: the pick expert's position steps, turning the tool back to pointing
         # down (its orientation drifts where the IK meets a wrist limit on the way).
-        pick = self._pick_action(env)
+        pick = self._pick_action(state)
         # After: turn the rail into the placement orientation and carry the base to the site.
-        target_p, target_n = u.target_site
-        rail = u.rail.pose
-        rotvec = _rotvec_between(u.placement_rail_rotation, quat_to_matrix(rail.q))
-        up = quat_z_axis(rail.q)
+        target_p, target_n = state["target_p"], state["target_n"]
+        rotvec = _rotvec_between(state["placement_rotation"], quat_to_matrix(state["rail_q"]))
+        up = quat_z_axis(state["rail_q"])
         angle = torch.arccos((up * target_n).sum(-1, keepdim=True).clamp(-1.0, 1.0))  # normal error
-        base = rail.p
+        base = state["rail_p"]
         pre = target_p + target_n * self.standoff
         aligned = angle[:, 0] < math.radians(self.descend_within_deg)
         at_pre = torch.linalg.norm(base - pre, dim=1) < self.descend_within_m
         place = target_p + target_n * 0.0005
-        cross_z = u.kidney_top + self.clearance
+        cross_z = state["kidney_top"] + self.clearance
         via = PickPlaceExpert._via(base, pre, cross_z, 0.003)
         goal = torch.where((aligned & at_pre)[:, None] | self._on_final(base, target_p, target_n)[:, None], place, via)
         if self.funnel_m is not None:
@@ -225,21 +260,22 @@ class KidneyExpert(Expert):
         low = (base[:, 2] < cross_z - self.turn_below) & ~at_pre & (torch.linalg.norm(base - pre, dim=1) > self.standoff)
         rotvec = torch.where(low[:, None], torch.zeros_like(rotvec), rotvec)
         # The tool turns about the tcp, which carries the base around it: compensate.
-        rot_size = u.agent.rot_step_size
+        rot_size = state["rot_step_size"]
         rot_step = _capped_turn(rotvec, rot_size)
         swing = _rotate_vec(rot_step, base - tcp) - (base - tcp)
         delta = goal - base - swing
-        arm = straight_step(delta, u.step_size)
+        arm = straight_step(delta, state["step_size"])
         carry = torch.cat([arm, _turn_action(rot_step, rot_size), -torch.ones(arm.shape[0], 1, device=arm.device)], dim=1)
-        if u.grasp_mode == "physical":
-            carry = self._joint_speed_limited(env, carry)
+        if state["physical"]:
+            carry = self._joint_speed_limited(state, carry)
         return torch.where(grasped[:, None], carry, pick)
 
-    def _joint_speed_limited(self, env, action):
+    def _joint_speed_limited(self, state, action):
         """action's pose step shortened so that no rotary joint moves more than max_joint_step
         (a friction grasp loses the rail where the shaft or the wrist swings fast)."""
-        q = env.unwrapped.agent.robot.get_qpos()[:, :6]
-        dq = (ee_to_joint_action(env, action, self.control_mode)[:, :6] - q)[:, [0, 1, 3, 4, 5]].abs().max(dim=1).values
+        q = state["arm_q"]
+        joints = ee_to_joint_targets(q, state["tcp"], state["tcp_q"], action, self.control_mode, state["step_size"], state["rot_step_size"])
+        dq = (joints[:, :6] - q)[:, [0, 1, 3, 4, 5]].abs().max(dim=1).values
         scale = (self.max_joint_step / dq.clamp_min(1e-9)).clamp(max=1.0)[:, None]
         return torch.cat([action[:, :6] * scale, action[:, 6:]], dim=1)
 
@@ -268,14 +304,14 @@ class KidneyExpert(Expert):
         share = torch.maximum(off_line, off_normal).clamp(0.0, 1.0)
         return target_p + target_n * (0.0005 + share * (self.standoff - 0.0005))[:, None]
 
-    def _pick_action(self, env):
+    def _pick_action(self, state):
         """PickPlaceExpert's approach-and-close step as a 7-D pose action, turning the tool
         towards its home orientation (pointing down; the tcp is the centre of the turn)."""
-        a = self.pick.act(env)
-        tcp_q = env.unwrapped.agent.tcp.pose.q
+        a = self.pick.plan(state)
+        tcp_q = state["tcp_q"]
         home = torch.as_tensor(home_qpos()[None, :6], dtype=torch.float64, device=tcp_q.device)
         home_rot = kin.tcp_pose_matrix(home)[:, :3, :3].to(tcp_q.dtype).expand(len(tcp_q), 3, 3)
-        rot_size = env.unwrapped.agent.rot_step_size
+        rot_size = state["rot_step_size"]
         turn = _turn_action(_capped_turn(_rotvec_between(home_rot, quat_to_matrix(tcp_q)), rot_size), rot_size)
         return torch.cat([a[:, :3], turn, a[:, 3:]], dim=1)
 
@@ -311,10 +347,9 @@ class RailReachExpert(PickPlaceExpert):
     def __init__(self):
         super().__init__(carry=False)
 
-    def act(self, env) -> torch.Tensor:
-        action = super().act(env)
-        u = env.unwrapped
-        done = torch.linalg.norm(u.grasp_site_pos - u.agent.tcp_pos, dim=1) <= self.close_tol
+    def plan(self, state: dict) -> torch.Tensor:
+        action = super().plan(state)
+        done = torch.linalg.norm(state["site"] - state["tcp"], dim=1) <= self.close_tol
         action[:, :3] = torch.where(done[:, None], torch.zeros_like(action[:, :3]), action[:, :3])
         action[:, 3] = 1.0  # never close
         return action

@@ -10,7 +10,8 @@ import torch
 
 import rlman_ms
 from rlman_ms import randomization as rnd
-from rlman_ms.experts import straight_step
+from rlman_ms.experts import make_expert, straight_step
+from rlman_ms.robot.controllers import held_orientation_target, joint_targets
 from rlman_ms.robot import kinematics as kin
 from conftest import make
 
@@ -139,6 +140,57 @@ def test_obstacle_rest_pose_and_tool_points_are_per_env(envs):
     check_rowwise(lambda t, w: u._tool_points(t, w)[0], tcp, wrist)  # points (B, N, 3); radii are per point
 
 
+def _layout_inputs(u, seed: int):
+    """Per-env different inputs of obstacle_layout: draws, a rail on the table, its grasp site,
+    a goal and a tool start."""
+    from rlman_ms.envs.pick_place_rail_obstacles import CANDIDATES
+
+    sides, place = uniforms(3, 3, seed=seed), uniforms(3, CANDIDATES, 2, seed=seed + 1)
+    xy = u.sample_table_point(uniforms(4, seed=seed + 2))
+    rail_p = torch.cat([xy[:, :2], torch.full_like(xy[:, :1], rlman_ms.geometry.TABLE_TOP_Z)], dim=1)
+    rail_q = rnd.sample_rail_orientation(uniforms(3, seed=seed + 3))
+    site = u.rail.site_offsets[(uniforms(1, seed=seed + 4)[:, 0] * len(u.rail.site_offsets)).long()]
+    goal = u.sample_point(uniforms(4, seed=seed + 5))
+    tcp = u.sample_tool_start(uniforms(4, seed=seed + 6))
+    return sides, place, rail_p, rail_q, site, goal, tcp, tcp + torch.tensor([0.0, 0.0, 0.0131])
+
+
+@pytest.mark.parametrize("tilted", [False, True], ids=["flat-rail", "rail_orientation"])
+def test_obstacle_candidate_placement_is_per_env(envs, tilted):
+    from rlman_ms.envs.pick_place_rail_obstacles import PARK_POS
+
+    u = envs["RlmanPickPlaceRailObstacles-v1"]
+    saved = u.randomized
+    try:
+        u.randomized = tuple(saved) + ("rail_orientation",) if tilted else tuple(v for v in saved if v != "rail_orientation")
+        inputs = _layout_inputs(u, seed=20)
+        check_rowwise(u.obstacle_layout, *inputs)
+        sizes, centres = u.obstacle_layout(*inputs)
+        parked = (centres - torch.tensor(PARK_POS)).norm(dim=-1) < 1e-6
+        # the search found a place for most obstacles (else the test would only see the fallback)
+        assert parked.float().mean() < 0.2, f"{parked.float().mean():.0%} of the obstacles parked"
+        assert (sizes > 0).all()
+    finally:
+        u.randomized = saved
+
+
+def test_obstacle_layout_is_what_the_env_places():
+    """The pure layout, fed the env's own inputs at reset, gives the obstacles the env placed."""
+    env = make("RlmanPickPlaceRailObstacles-v1")
+    u = env.unwrapped
+    try:
+        for seed in range(3):
+            env.reset(seed=seed)
+            draws = u._episode_uniforms
+            rail = u.rail.pose
+            sizes, centres = u.obstacle_layout(
+                draws["obstacle_sides"], draws["obstacle_place"], rail.p, rail.q, u.rail.site_offsets[u.grasp_site_idx],
+                u.target.pose.p, u.agent.tcp_pos, u.agent.robot.links_map["tool_wrist_link"].pose.p)
+            assert torch.equal(sizes, u.obstacle_size) and torch.equal(centres, u.obstacle_centre)
+    finally:
+        env.close()
+
+
 # ------------------------------------------------------------------ evaluation and rewards
 def _info_batch(env, seed: int) -> dict:
     """A batch of N infos with every key the task's evaluate() gives, per-env different values:
@@ -210,6 +262,88 @@ def test_ik_and_forward_kinematics_are_per_env():
     assert torch.allclose(back, q, atol=1e-6)
 
 
+@pytest.mark.parametrize("control_mode", ["pd_ee_delta_pos", "pd_ee_delta_pose"])
+def test_ik_controllers_target_computation_is_per_env(control_mode):
+    """The end-effector controllers' path from a normalised action to joint targets (ManiSkill's
+    clip and scale, the target pose, the depth limit, the clipped IK and its step bound), batched
+    over tool poses across the joint ranges and actions partly out of range."""
+    from mani_skill.utils.geometry.rotation_conversions import matrix_to_quaternion
+    from mani_skill.utils.structs import Pose
+
+    env = make("RlmanPickPlaceRail-v1", control_mode=control_mode)
+    ctrl = env.unwrapped.agent.controller.controllers["arm"]
+    lo, hi = torch.as_tensor(kin.ARM_LOWER), torch.as_tensor(kin.ARM_UPPER)
+    q = (lo + (hi - lo) * (0.02 + 0.96 * uniforms(6, seed=15))).float()  # near the limits too
+    action = (uniforms(ctrl.action_space.shape[-1], seed=16) - 0.5) * 3.0  # a third past the bounds
+    if control_mode == "pd_ee_delta_pose":
+        # rows 0-7: the wrist pitch at its limit, turned in place past it in each direction
+        q[:8, 4] = hi[4]
+        action[:8, :3] = 0.0
+        action[:8, 3:6] = torch.tensor([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0], [1.0, 1.0, 0], [-1.0, -1.0, 0]])
+    pose = kin.tcp_pose_matrix(q.double())
+    now_p, now_q = pose[:, :3, 3].float(), matrix_to_quaternion(pose[:, :3, :3]).float()
+    hold_q = matrix_to_quaternion(kin.tcp_pose_matrix(q.flip(0).double())[:, :3, :3]).float()
+
+    def targets(q, now_p, now_q, action, hold_q):
+        a = ctrl._clip_and_scale_action(action)
+        if control_mode == "pd_ee_delta_pos":
+            target_p, target_q = held_orientation_target(now_p, a, hold_q)
+        else:
+            target = ctrl.compute_target_pose(Pose.create_from_pq(now_p, now_q), a)
+            target_p, target_q = target.p, target.q
+        return joint_targets(target_p, target_q, q, now_p, ctrl.config.min_tcp_depth)
+
+    try:
+        check_rowwise(targets, q, now_p, now_q, action, hold_q, atol=1e-5)
+        target_p, joints = targets(q, now_p, now_q, action, hold_q)
+        # the batch takes every branch: depth-limited, clipped at a limit, held by the step bound
+        assert (target_p[:, 2] == -ctrl.config.min_tcp_depth).any()
+        assert ((joints == lo.to(joints)) | (joints == hi.to(joints))).any()
+        assert (joints == q).all(dim=1).any()
+    finally:
+        env.close()
+
+
 def test_expert_steps_are_per_env():
     delta = (uniforms(3, seed=14) - 0.5) * 0.03
     check_rowwise(lambda d: straight_step(d, 0.005), delta)
+
+
+def _expert_snapshots(env_id: str, grasp_mode: str):
+    """N observed expert states from different episodes and phases, with the action the expert
+    took in the env at each: tensors stacked to batches, scalars aside."""
+    env = make(env_id, grasp_mode=grasp_mode) if env_id not in ("RlmanReachTarget-v1", "RlmanReachRail-v1") else make(env_id)
+    expert = make_expert(env_id)
+    states, actions = [], []
+    seed = 0
+    while len(states) < N:
+        env.reset(seed=seed)
+        for t in range(120):
+            if t % 4 == 0 and len(states) < N:
+                states.append({k: v.clone() if isinstance(v, torch.Tensor) else v for k, v in expert.observe(env).items()})
+                actions.append(expert.act(env))
+            _, _, _, trunc, _ = env.step(expert(env))
+            if bool(trunc[0]):  # on past success: PickRail succeeds at the grasp, then lifts
+                break
+        seed += 1
+    env.close()
+    keys = sorted(k for k, v in states[0].items() if isinstance(v, torch.Tensor))
+    scalars = {k: v for k, v in states[0].items() if k not in keys}
+    return expert, keys, [torch.cat([s[k] for s in states]) for k in keys], scalars, torch.cat(actions)
+
+
+@pytest.mark.parametrize("env_id, grasp_mode", [(e, "attach") for e in rlman_ms.ENV_IDS] + [("RlmanRetrieveRailKidney-v1", "physical")])
+def test_expert_actions_from_batched_observations_are_per_env(env_id, grasp_mode):
+    """Each expert's plan over a batch of N states taken along its own episodes (approach, grasp,
+    carry, place) gives, row by row, the action it took in the env at that state. (The kidney
+    expert plans differently in the physical grasp; the others plan alike in both.)"""
+    expert, keys, batch, scalars, acted = _expert_snapshots(env_id, grasp_mode)
+
+    def plan(*values):
+        return expert.plan(dict(zip(keys, values), **scalars))
+
+    check_rowwise(plan, *batch, atol=1e-5)
+    assert torch.allclose(plan(*batch), acted, atol=1e-5, rtol=0)
+    if "grasped" in keys and env_id != "RlmanReachRail-v1":  # the batch mixes phases
+        grasped = batch[keys.index("grasped")]
+        assert grasped.any() and (~grasped).any()

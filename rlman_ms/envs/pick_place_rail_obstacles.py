@@ -159,23 +159,41 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
 
     def _place_obstacles(self, env_idx: torch.Tensor):
         u = self._episode_uniforms
-        b = len(env_idx)
-        dev = self.device
-        l0 = torch.tensor(OBSTACLE_SIDES, device=dev)
-        sizes = l0 + (2 * u["obstacle_sides"] - 1) * SIDE_JITTER  # (b, 3, 3)
         rail_pose = self.rail.pose  # all envs; index below
-        rest = self._predicted_rest_pose(rail_pose.p[env_idx], rail_pose.q[env_idx])
+        sizes, centres = self.obstacle_layout(
+            u["obstacle_sides"], u["obstacle_place"], rail_pose.p[env_idx], rail_pose.q[env_idx],
+            self.rail.site_offsets[self.grasp_site_idx[env_idx]], self.target.pose.p[env_idx],
+            self.agent.tcp_pos[env_idx], self.agent.robot.links_map["tool_wrist_link"].pose.p[env_idx])
+        self.obstacle_size[env_idx] = sizes
+        self.obstacle_centre[env_idx] = centres
+        # Tile each obstacle with its 8 pieces: piece centres at +-(size - piece) / 2.
+        corners = _CORNERS.to(self.device)
+        for k, pieces in enumerate(self.obstacle_pieces):
+            offset = (sizes[:, k] / 2 - self._piece_half[k])  # (b, 3)
+            for i, piece in enumerate(pieces):
+                piece.set_pose(Pose.create_from_pq(centres[:, k] + corners[i] * offset))
+
+    def obstacle_layout(self, side_draws, place_draws, rail_p, rail_q, site_offset, goal, tcp, wrist):
+        """The obstacles' sizes and centres (b, 3, 3) from their uniform draws (sides (b, 3, 3),
+        candidates (b, 3, CANDIDATES, 2)), the rail's pose as placed (b, 3) / (b, 4), the grasp
+        site's offset in the rail frame, the goal and the tool's start (tcp and wrist, (b, 3)).
+        Each obstacle takes the first of its candidates (near the carry path, or anywhere near
+        p_home as a fallback) clear of the rail as it lies and swings at the grasp, of the column
+        it is lowered through at the goal, of the tool at its start, at the pickup and at the
+        goal, of the target sphere, of the table's edge and of the obstacles placed before it;
+        one with no clear candidate is parked off the table. Pure tensor work: reads no scene."""
+        b = len(rail_p)
+        dev = rail_p.device
+        l0 = torch.tensor(OBSTACLE_SIDES, device=dev)
+        sizes = l0 + (2 * side_draws - 1) * SIDE_JITTER  # (b, 3, 3)
+        rest = self._predicted_rest_pose(rail_p, rail_q)
         rail_c, _, rail_half = self._rail_box(rest)
-        offsets = self.rail.site_offsets[self.grasp_site_idx[env_idx]]
-        site = rest.p + quat_rotate(rest.q, offsets)
-        goal = self.target.pose.p[env_idx]
+        site = rest.p + quat_rotate(rest.q, site_offset)
         # a rail lying along the x axis (no rail_orientation) is not turned by the jaws
         swing = self._grasp_swing_poses(rest, site) if "rail_orientation" in self.randomized else [rest]
         swung = [self._rail_box(pose) for pose in swing]
         sweep_half = rail_half.clone()
         sweep_half[2] += 0.05
-        tcp = self.agent.tcp_pos[env_idx]
-        wrist = self.agent.robot.links_map["tool_wrist_link"].pose.p[env_idx]
         # The tool where it starts, and pointing down at the pickup and at the placing pose.
         above = torch.tensor([0.0, 0.0, 0.0193], device=dev)
         tool_pts, tool_r = zip(*(self._tool_points(t, w) for t, w in ((tcp, wrist), (site, site + above), (goal, goal + above))))
@@ -187,7 +205,7 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         centres = torch.tensor(PARK_POS, device=dev).expand(b, 3, 3).clone()
         placed_lo, placed_hi = [], []
         for k in range(3):
-            cand = u["obstacle_place"][:, k]  # (b, C, 2)
+            cand = place_draws[:, k]  # (b, C, 2)
             frac = -0.1 + 1.2 * cand[..., 0]
             off = (2 * cand[..., 1] - 1) * 0.06
             xy = start_xy[:, None] + path[:, None] * frac[..., None] + side[:, None] * off[..., None]
@@ -219,14 +237,7 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
             centres[:, k] = torch.where(any_ok[:, None], chosen, centres[:, k])
             placed_lo.append(torch.where(any_ok[:, None], chosen - half, torch.full_like(chosen, 1e3)))
             placed_hi.append(torch.where(any_ok[:, None], chosen + half, torch.full_like(chosen, 1e3)))
-        self.obstacle_size[env_idx] = sizes
-        self.obstacle_centre[env_idx] = centres
-        # Tile each obstacle with its 8 pieces: piece centres at +-(size - piece) / 2.
-        corners = _CORNERS.to(dev)
-        for k, pieces in enumerate(self.obstacle_pieces):
-            offset = (sizes[:, k] / 2 - self._piece_half[k])  # (b, 3)
-            for i, piece in enumerate(pieces):
-                piece.set_pose(Pose.create_from_pq(centres[:, k] + corners[i] * offset))
+        return sizes, centres
 
     # ------------------------------------------------------------------ task
     @property

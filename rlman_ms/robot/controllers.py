@@ -32,6 +32,44 @@ STEP_SLACK = 0.0005
 """...plus this many metres (the tool lags its targets by a fraction of a millimetre)."""
 
 
+_LIMITS: dict = {}
+
+
+def _arm_limits(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The arm's joint limits as tensors of like's dtype and device (built once per kind)."""
+    key = (like.dtype, like.device)
+    if key not in _LIMITS:
+        _LIMITS[key] = (torch.as_tensor(kin.ARM_LOWER, dtype=like.dtype, device=like.device),
+                        torch.as_tensor(kin.ARM_UPPER, dtype=like.dtype, device=like.device))
+    return _LIMITS[key]
+
+
+def held_orientation_target(prev_p: torch.Tensor, delta_p: torch.Tensor, hold_q: torch.Tensor):
+    """pd_ee_delta_pos's target in the root frame: the position stepped by delta_p (B, 3), the
+    orientation held at hold_q (B, 4), the one the episode started with."""
+    return prev_p + delta_p, hold_q
+
+
+def joint_targets(target_p: torch.Tensor, target_q: torch.Tensor, q_now: torch.Tensor, tcp_now_p: torch.Tensor,
+                  min_tcp_depth: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The end-effector controllers' IK, batched and pure: the target tcp (root frame, at the RCM,
+    z up; (B, 3) and (B, 4) wxyz) kept min_tcp_depth below the RCM, then solved in closed form
+    near q_now (B, 6). Joints past their limits are clipped; where the clipped solution would put
+    the tcp much farther from tcp_now_p than the step asked for (near a wrist or pitch limit the
+    closed form can land on another branch: the tool tip jumped 18 mm for a 5 mm step), the joints
+    stay at q_now. Returns (the kept target position, the joint targets)."""
+    target_p = torch.cat([target_p[:, :2], target_p[:, 2:].clamp(max=-min_tcp_depth)], dim=1)
+    q = kin.inverse_kinematics(target_p, quat_to_matrix(target_q), q_reference=q_now, clip_to_limits=False)
+    lower, upper = _arm_limits(q)
+    clipped = torch.maximum(torch.minimum(q, upper), lower).to(q_now.dtype)
+    if bool(((q < lower) | (q > upper)).any()):
+        reach = torch.linalg.norm(target_p - tcp_now_p, dim=1)
+        lands = kin.tcp_pose_matrix(clipped.double())[:, :3, 3].to(tcp_now_p.dtype)
+        ok = torch.linalg.norm(lands - tcp_now_p, dim=1) <= STEP_BOUND * reach + STEP_SLACK
+        clipped = torch.where(ok[:, None], clipped, q_now)
+    return target_p, clipped
+
+
 class _PSMIKMixin:
     """Replaces the stock Pinocchio / pytorch-kinematics IK with the PSM's closed form."""
 
@@ -68,41 +106,15 @@ class _PSMIKMixin:
         else:
             self._hold_q[self.scene._reset_mask] = current[self.scene._reset_mask]
 
-    def _solve(self, target_pose: Pose) -> torch.Tensor:
-        rot = quat_to_matrix(target_pose.q)
-        q = kin.inverse_kinematics(target_pose.p, rot, q_reference=self.qpos, clip_to_limits=False)
-        lower, upper = self._joint_limits(q)
-        clipped = torch.maximum(torch.minimum(q, upper), lower).to(self.qpos.dtype)
-        if bool(((q < lower) | (q > upper)).any()):
-            clipped = self._step_bounded(clipped, target_pose)
-        return clipped
-
-    def _joint_limits(self, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if getattr(self, "_limits", None) is None or self._limits[0].dtype != like.dtype:
-            self._limits = (torch.as_tensor(kin.ARM_LOWER, dtype=like.dtype, device=like.device),
-                            torch.as_tensor(kin.ARM_UPPER, dtype=like.dtype, device=like.device))
-        return self._limits
-
-    def _step_bounded(self, q_target: torch.Tensor, target_pose: Pose) -> torch.Tensor:
-        """For targets the IK had to clip to the joint limits: the clipped joints, or the current
-        ones where those would take the tcp much farther than the step asked for (clipped near a
-        wrist or pitch limit, the closed form can land on another branch: the tool tip jumped
-        18 mm for a 5 mm step)."""
-        now = self.ee_pose_at_base.p
-        reach = torch.linalg.norm(target_pose.p - now, dim=1)
-        lands = kin.tcp_pose_matrix(q_target.double())[:, :3, 3].to(now.dtype)
-        ok = torch.linalg.norm(lands - now, dim=1) <= STEP_BOUND * reach + STEP_SLACK
-        return torch.where(ok[:, None], q_target, self.qpos)
-
     def set_action(self, action):
         action = self._preprocess_action(action)
         self._step = 0
         self._start_qpos = self.qpos
-        prev = self._target_pose if self.config.use_target else self.ee_pose_at_base
+        now = self.ee_pose_at_base
+        prev = self._target_pose if self.config.use_target else now
         target = self.compute_target_pose(prev, action)
-        below_rcm = target.p[:, 2:].clamp(max=-self.config.min_tcp_depth)  # the root frame sits at the RCM, z up
-        self._target_pose = Pose.create_from_pq(torch.cat([target.p[:, :2], below_rcm], dim=1), target.q)
-        self._target_qpos = self._solve(self._target_pose)
+        target_p, self._target_qpos = joint_targets(target.p, target.q, self.qpos, now.p, self.config.min_tcp_depth)
+        self._target_pose = Pose.create_from_pq(target_p, target.q)
         if self.config.interpolate:
             self._step_size = (self._target_qpos - self._start_qpos) / self._sim_steps
         else:
@@ -114,7 +126,7 @@ class PSMEEPosController(_PSMIKMixin, PDEEPosController):
 
     def compute_target_pose(self, prev_ee_pose_at_base, action):
         if self.config.use_delta and self.config.frame == "root_translation":
-            return Pose.create_from_pq(prev_ee_pose_at_base.p + action, self._hold_q)
+            return Pose.create_from_pq(*held_orientation_target(prev_ee_pose_at_base.p, action, self._hold_q))
         target = super().compute_target_pose(prev_ee_pose_at_base, action)
         return Pose.create_from_pq(target.p, self._hold_q)
 
