@@ -4,6 +4,8 @@ these tests call the step and reset paths' tensor functions directly with batche
 the GPU sim would hand them with num_envs > 1."""
 from __future__ import annotations
 
+import functools
+
 import gymnasium as gym
 import pytest
 import torch
@@ -309,27 +311,39 @@ def test_expert_steps_are_per_env():
     check_rowwise(lambda d: straight_step(d, 0.005), delta)
 
 
+def _clone(d: dict) -> dict:
+    return {k: v.clone() if isinstance(v, torch.Tensor) else v for k, v in d.items()}
+
+
+def _stack(dicts: list) -> tuple[list, list, dict]:
+    """Keys, stacked (N, ...) tensors and the scalar entries of a list of equal-keyed dicts."""
+    keys = sorted(k for k, v in dicts[0].items() if isinstance(v, torch.Tensor))
+    return keys, [torch.cat([d[k] for d in dicts]) for k in keys], {k: v for k, v in dicts[0].items() if k not in keys}
+
+
+@functools.lru_cache(maxsize=None)
 def _expert_snapshots(env_id: str, grasp_mode: str):
-    """N observed expert states from different episodes and phases, with the action the expert
-    took in the env at each: tensors stacked to batches, scalars aside."""
+    """N expert states from different episodes and phases (approach, grasp, carry, place, past
+    success): what the expert observed and did, and what evaluate() read and gave, at each."""
     env = make(env_id, grasp_mode=grasp_mode) if env_id not in ("RlmanReachTarget-v1", "RlmanReachRail-v1") else make(env_id)
     expert = make_expert(env_id)
-    states, actions = [], []
+    u = env.unwrapped
+    states, actions, inputs, infos = [], [], [], []
     seed = 0
     while len(states) < N:
         env.reset(seed=seed)
-        for t in range(120):
+        for t in range(10_000):
             if t % 4 == 0 and len(states) < N:
-                states.append({k: v.clone() if isinstance(v, torch.Tensor) else v for k, v in expert.observe(env).items()})
+                states.append(_clone(expert.observe(env)))
                 actions.append(expert.act(env))
+                inputs.append(_clone(u.evaluation_inputs()))
+                infos.append(_clone(u.evaluate()))
             _, _, _, trunc, _ = env.step(expert(env))
             if bool(trunc[0]):  # on past success: PickRail succeeds at the grasp, then lifts
                 break
         seed += 1
     env.close()
-    keys = sorted(k for k, v in states[0].items() if isinstance(v, torch.Tensor))
-    scalars = {k: v for k, v in states[0].items() if k not in keys}
-    return expert, keys, [torch.cat([s[k] for s in states]) for k in keys], scalars, torch.cat(actions)
+    return expert, u, _stack(states), torch.cat(actions), _stack(inputs), {k: torch.cat([i[k] for i in infos]) for k in infos[0]}
 
 
 @pytest.mark.parametrize("env_id, grasp_mode", [(e, "attach") for e in rlman_ms.ENV_IDS] + [("RlmanRetrieveRailKidney-v1", "physical")])
@@ -337,13 +351,57 @@ def test_expert_actions_from_batched_observations_are_per_env(env_id, grasp_mode
     """Each expert's plan over a batch of N states taken along its own episodes (approach, grasp,
     carry, place) gives, row by row, the action it took in the env at that state. (The kidney
     expert plans differently in the physical grasp; the others plan alike in both.)"""
-    expert, keys, batch, scalars, acted = _expert_snapshots(env_id, grasp_mode)
+    expert, _, (keys, batch, scalars), acted, _, _ = _expert_snapshots(env_id, grasp_mode)
 
     def plan(*values):
         return expert.plan(dict(zip(keys, values), **scalars))
 
     check_rowwise(plan, *batch, atol=1e-5)
+    g = torch.Generator().manual_seed(36)  # rows mixing the terms of different states, as below
+    check_rowwise(plan, *[b[torch.randperm(N, generator=g)] for b in batch], atol=1e-5)
     assert torch.allclose(plan(*batch), acted, atol=1e-5, rtol=0)
     if "grasped" in keys and env_id != "RlmanReachRail-v1":  # the batch mixes phases
         grasped = batch[keys.index("grasped")]
         assert grasped.any() and (~grasped).any()
+
+
+@pytest.mark.parametrize("env_id", rlman_ms.ENV_IDS)
+def test_success_and_fail_from_batched_states_are_per_env(env_id):
+    """evaluate()'s judgement (success, fail and every info term) over a batch of N states taken
+    along the expert's episodes gives, row by row, what evaluate() gave in the env there."""
+    _, u, _, _, (keys, batch, scalars), infos = _expert_snapshots(env_id, "attach")
+
+    def judge(*values):
+        return u.judge(dict(zip(keys, values), **scalars))
+
+    check_rowwise(judge, *batch)
+    # and over rows that mix the terms of different states (each term shuffled on its own), so
+    # that every combination of conditions meets in one batch: a judgement that leaks across
+    # rows (an any() or a wrong index) shows here
+    g = torch.Generator().manual_seed(35)
+    check_rowwise(judge, *[b[torch.randperm(N, generator=g)] for b in batch])
+    judged = judge(*batch)
+    assert sorted(judged) == sorted(infos)
+    for k in infos:
+        assert torch.equal(judged[k], infos[k]), k
+    assert infos["success"].any() and (~infos["success"]).any()  # both outcomes in the batch
+
+
+def test_grasp_site_choice_positions_and_nearest_site_are_per_env(envs):
+    from rlman_ms.envs.rail_base import nearest_site_of
+    from rlman_ms.objects.rail import select_sites
+
+    u = envs["RlmanPickPlaceRail-v1"]
+    draws = uniforms(1, seed=30)
+    check_rowwise(lambda d: u.choose_grasp_site(d, len(d)), draws)
+    lo, hi = u.GRASP_SITE_RANGE
+    chosen = u.choose_grasp_site(draws, N)
+    assert ((chosen >= lo) & (chosen < hi)).all() and len(chosen.unique()) == hi - lo
+    assert (u.choose_grasp_site(None, 7) == u.choose_grasp_site(None, 1)).all()
+    p = torch.cat([uniforms(2, seed=31) * 0.1 - 0.05, uniforms(1, seed=32) * 0.02], dim=1)
+    q = rnd.sample_rail_orientation(uniforms(3, seed=33))
+    check_rowwise(u.rail.site_positions_at, p, q)
+    sites = u.rail.site_positions_at(p, q)
+    check_rowwise(select_sites, sites, chosen)
+    tcp = select_sites(sites, chosen) + (uniforms(3, seed=34) - 0.5) * 0.004
+    check_rowwise(nearest_site_of, sites, tcp)

@@ -225,6 +225,19 @@ class RlmanBaseEnv(BaseEnv):
         robot = self.agent.robot
         robot.set_joint_drive_targets(qpos, robot.active_joints, self._active_joint_idx)
 
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self):
+        return self.judge(self.evaluation_inputs())
+
+    def evaluation_inputs(self) -> dict:
+        """What evaluate() judges, read from the scene once: (B, ...) tensors by name."""
+        raise NotImplementedError
+
+    def judge(self, state: dict) -> dict:
+        """evaluate()'s tensor part: success, fail and the info terms from evaluation_inputs(),
+        batched, reading no scene (tests/test_batched.py runs it on batches of states)."""
+        raise NotImplementedError
+
     # ------------------------------------------------------------------ goals
     GOAL_OBS_KEYS: tuple = ()
     """Observation terms (obs["extra"] keys) that only restate the desired goal. The

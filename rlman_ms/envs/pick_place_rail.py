@@ -9,7 +9,7 @@ import torch
 from mani_skill.utils.registration import register_env
 
 from rlman_ms import geometry as geo
-from rlman_ms.envs.rail_base import GRASP_SENSOR_RANGE, RlmanRailGraspEnv
+from rlman_ms.envs.rail_base import GRASP_SENSOR_RANGE, RlmanRailGraspEnv, rail_off_table
 
 @register_env("RlmanPickPlaceRail-v1", max_episode_steps=100)
 class RlmanPickPlaceRailEnv(RlmanRailGraspEnv):
@@ -50,25 +50,27 @@ class RlmanPickPlaceRailEnv(RlmanRailGraspEnv):
     def goal_conditions(self, info: dict) -> dict:
         return dict(grasped_at_site=info["grasped_at_site"])
 
-    def evaluate(self):
-        site = self.grasp_site_pos
-        goal = self.goal_pos
-        tool_to_site = torch.linalg.norm(site - self.agent.tcp_pos, dim=1)
+    def evaluation_inputs(self) -> dict:
+        return dict(self.grasp_evaluation_inputs(), goal=self.goal_pos)
+
+    def judge(self, state: dict) -> dict:
+        site, goal, tcp = state["site"], state["goal"], state["tcp"]
+        tool_to_site = torch.linalg.norm(site - tcp, dim=1)
         site_to_target = torch.linalg.norm(goal - site, dim=1)
-        grasped = self.is_grasped()
+        grasped = state["grasped"]
         at_site = grasped & (tool_to_site < GRASP_SENSOR_RANGE)
         return dict(
             success=at_site & (site_to_target < self.success_threshold),
-            fail=self._rail_off_table(),
+            fail=rail_off_table(state["rail_pos"]),
             is_grasped=grasped,
             grasped_at_site=at_site,
             grasp_site_pos=site,
             tool_to_site_dist=tool_to_site,
             site_to_target_dist=site_to_target,
-            tool_to_goal_dist=torch.linalg.norm(goal - self.agent.tcp_pos, dim=1),
-            jaw_opening=self.agent.jaw_opening,
-            rail_tilt_deg=self.rail.tilt_deg(),
-            tool_tilt_deg=self.tool_tilt_deg,
+            tool_to_goal_dist=torch.linalg.norm(goal - tcp, dim=1),
+            jaw_opening=state["jaw_opening"],
+            rail_tilt_deg=state["rail_tilt_deg"],
+            tool_tilt_deg=state["tool_tilt_deg"],
         )
 
     def _get_obs_extra(self, info: dict):

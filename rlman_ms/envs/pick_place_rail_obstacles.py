@@ -253,20 +253,33 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
 
     def obstacle_contact(self) -> torch.Tensor:
         """(B,) the tool or the rail touches an obstacle (within CONTACT_MARGIN)."""
-        lo, hi = self.obstacle_bounds
-        wrist = self.agent.robot.links_map["tool_wrist_link"].pose.p
-        pts, radii = self._tool_points(self.agent.tcp_pos, wrist)
+        return self.contact_of(self._contact_inputs())
+
+    def _contact_inputs(self) -> dict:
+        rail = self.rail.pose
+        return dict(tcp=self.agent.tcp_pos, wrist=self.agent.robot.links_map["tool_wrist_link"].pose.p,
+                    rail_pos=rail.p, rail_quat=rail.q, obstacle_centre=self.obstacle_centre, obstacle_size=self.obstacle_size)
+
+    def contact_of(self, state: dict) -> torch.Tensor:
+        """obstacle_contact()'s tensor part, from the tool (tcp, wrist), the rail's pose and the
+        obstacles' centres and sizes."""
+        half_size = state["obstacle_size"] / 2
+        lo, hi = state["obstacle_centre"] - half_size, state["obstacle_centre"] + half_size
+        pts, radii = self._tool_points(state["tcp"], state["wrist"])
         tool_hit = (_points_to_aabb_dist(pts, lo, hi) <= radii[None, :, None] + CONTACT_MARGIN).any(dim=(1, 2))
-        c, axes, half = self._rail_box(self.rail.pose)
+        c, axes, half = self._rail_box(Pose.create_from_pq(state["rail_pos"], state["rail_quat"]))
         rail_hit = _obb_aabb_overlap(c, axes, half, lo, hi, CONTACT_MARGIN).any(dim=1)
         return tool_hit | rail_hit
 
     def goal_conditions(self, info: dict) -> dict:
         return dict(super().goal_conditions(info), no_collision=~info["collision"])
 
-    def evaluate(self):
-        info = super().evaluate()
-        collision = self.obstacle_contact()
+    def evaluation_inputs(self) -> dict:
+        return dict(super().evaluation_inputs(), **self._contact_inputs())
+
+    def judge(self, state: dict) -> dict:
+        info = super().judge(state)
+        collision = self.contact_of(state)
         info.update(collision=collision, fail=info["fail"] | collision)
         info["success"] = info["success"] & ~collision
         return info

@@ -7,7 +7,7 @@ import torch
 
 from mani_skill.utils.registration import register_env
 
-from rlman_ms.envs.rail_base import GRASP_SENSOR_RANGE, RlmanRailGraspEnv
+from rlman_ms.envs.rail_base import GRASP_SENSOR_RANGE, RlmanRailGraspEnv, rail_off_table
 
 
 @register_env("RlmanPickRail-v1", max_episode_steps=100)
@@ -38,21 +38,24 @@ class RlmanPickRailEnv(RlmanRailGraspEnv):
     def goal_conditions(self, info: dict) -> dict:
         return dict(grasped=info["is_grasped"])
 
-    def evaluate(self):
-        site = self.grasp_site_pos
-        dist = torch.linalg.norm(site - self.agent.tcp_pos, dim=1)
-        grasped = self.is_grasped()
+    def evaluation_inputs(self) -> dict:
+        return self.grasp_evaluation_inputs()
+
+    def judge(self, state: dict) -> dict:
+        site = state["site"]
+        dist = torch.linalg.norm(site - state["tcp"], dim=1)
+        grasped = state["grasped"]
         return dict(
             success=grasped & (dist < self.success_threshold),
-            fail=self._rail_off_table(),
+            fail=rail_off_table(state["rail_pos"]),
             is_grasped=grasped,
             grasped_at_site=grasped & (dist < GRASP_SENSOR_RANGE),
             grasp_site_pos=site,
             tool_to_goal_dist=dist,
             tool_to_site_dist=dist,
-            jaw_opening=self.agent.jaw_opening,
-            rail_tilt_deg=self.rail.tilt_deg(),
-            tool_tilt_deg=self.tool_tilt_deg,
+            jaw_opening=state["jaw_opening"],
+            rail_tilt_deg=state["rail_tilt_deg"],
+            tool_tilt_deg=state["tool_tilt_deg"],
         )
 
     def _get_obs_extra(self, info: dict):

@@ -28,6 +28,16 @@ from rlman_ms.objects.rail import PAFRail
 from rlman_ms.utils.quat import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 
 GRASP_MODES = ("attach", "physical")
+
+
+def rail_off_table(rail_pos: torch.Tensor) -> torch.Tensor:
+    """(B,) the rail (its base's centre, (B, 3)) fell off the table, out of the scene."""
+    return rail_pos[:, 2] < geo.TABLE_TOP_Z - 0.02
+
+
+def nearest_site_of(sites: torch.Tensor, point: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distance (B,) from point (B, 3) to the nearest of sites (B, S, 3), and its index (B,)."""
+    return torch.linalg.norm(sites - point[:, None, :], dim=-1).min(dim=1)
 PHYSICAL_JAW_MAX_VELOCITY = 50.0
 """rad/s, the jaws' speed bound in the physical grasp. A jaw closing on a loose rail while the
 wrist whipped near its limit was kicked to PhysX's default bound (100 rad/s) in one substep and
@@ -95,12 +105,15 @@ class RailTaskMixin:
             self.rail.actor.set_pose(pose)
             self.rail.actor.set_linear_velocity(torch.zeros(b, 3))
             self.rail.actor.set_angular_velocity(torch.zeros(b, 3))
-            if "grasp_site" in self.randomized:
-                lo, hi = self.GRASP_SITE_RANGE
-                site = lo + (u["grasp_site"][:, 0] * (hi - lo)).long().clamp_max(hi - lo - 1)
-            else:
-                site = torch.full((b,), FIXED_GRASP_SITE, dtype=torch.long)
-            self.grasp_site_idx[env_idx] = site
+            self.grasp_site_idx[env_idx] = self.choose_grasp_site(u["grasp_site"] if "grasp_site" in self.randomized else None, b)
+
+    def choose_grasp_site(self, draws: torch.Tensor | None, b: int) -> torch.Tensor:
+        """(b,) grasp-site indices: from uniform draws (b, 1) over GRASP_SITE_RANGE, or the fixed
+        site where draws is None (grasp_site not randomised)."""
+        if draws is None:
+            return torch.full((b,), FIXED_GRASP_SITE, dtype=torch.long, device=self.device)
+        lo, hi = self.GRASP_SITE_RANGE
+        return lo + (draws[:, 0] * (hi - lo)).long().clamp_max(hi - lo - 1)
 
     @property
     def grasp_site_pos(self) -> torch.Tensor:
@@ -131,7 +144,13 @@ class RailTaskMixin:
 
     def _rail_off_table(self) -> torch.Tensor:
         """The rail fell off the table (pushed out of the scene)."""
-        return self.rail.pose.p[:, 2] < geo.TABLE_TOP_Z - 0.02
+        return rail_off_table(self.rail.pose.p)
+
+    def grasp_evaluation_inputs(self) -> dict:
+        """What the grasping tasks' evaluate() reads from the scene (judge() takes it from here)."""
+        return dict(site=self.grasp_site_pos, tcp=self.agent.tcp_pos, grasped=self.is_grasped(),
+                    jaw_opening=self.agent.jaw_opening, rail_pos=self.rail.pose.p,
+                    rail_tilt_deg=self.rail.tilt_deg(), tool_tilt_deg=self.tool_tilt_deg)
 
 
 class RlmanRailGraspEnv(RailTaskMixin, RlmanBaseEnv):
@@ -194,8 +213,7 @@ class RlmanRailGraspEnv(RailTaskMixin, RlmanBaseEnv):
     # ------------------------------------------------------------------ grasping
     def nearest_site(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Distance (B,) from the jaw-tip point to the nearest grasp site, and its index (B,)."""
-        d = torch.linalg.norm(self.rail.grasp_site_positions() - self.agent.tcp_pos[:, None, :], dim=-1)
-        return d.min(dim=1)
+        return nearest_site_of(self.rail.grasp_site_positions(), self.agent.tcp_pos)
 
     def _jaw_contacts(self) -> torch.Tensor:
         """(B, 2) jaw-on-rail contact force magnitudes, newtons."""

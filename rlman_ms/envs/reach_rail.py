@@ -50,10 +50,14 @@ class RlmanReachRailEnv(RailTaskMixin, RlmanBaseEnv):
     def goal_conditions(self, info: dict) -> dict:
         return dict(tool_upright=info["tool_tilt_deg"] <= TILT_TOLERANCE_DEG)
 
-    def evaluate(self):
-        site = self.grasp_site_pos
-        dist = torch.linalg.norm(site - self.agent.tcp_pos, dim=1)
-        tilt = self.tool_tilt_deg
+    def evaluation_inputs(self) -> dict:
+        return dict(site=self.grasp_site_pos, tcp=self.agent.tcp_pos, tool_tilt_deg=self.tool_tilt_deg,
+                    rail_tilt_deg=self.rail.tilt_deg())
+
+    def judge(self, state: dict) -> dict:
+        site = state["site"]
+        dist = torch.linalg.norm(site - state["tcp"], dim=1)
+        tilt = state["tool_tilt_deg"]
         return dict(
             grasp_site_pos=site,
             success=(dist < self.success_threshold) & (tilt <= TILT_TOLERANCE_DEG),
@@ -61,7 +65,7 @@ class RlmanReachRailEnv(RailTaskMixin, RlmanBaseEnv):
             tool_to_goal_dist=dist,
             tool_to_site_dist=dist,
             tool_tilt_deg=tilt,
-            rail_tilt_deg=self.rail.tilt_deg(),
+            rail_tilt_deg=state["rail_tilt_deg"],
         )
 
     def _get_obs_extra(self, info: dict):

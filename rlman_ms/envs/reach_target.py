@@ -70,8 +70,11 @@ class RlmanReachTargetEnv(RlmanBaseEnv):
     def goal_pos(self) -> torch.Tensor:
         return self.step_cache.get("goal_pos", lambda: self.target.pose.p)
 
-    def evaluate(self):
-        dist = torch.linalg.norm(self.goal_pos - self.agent.tcp_pos, dim=1)
+    def evaluation_inputs(self) -> dict:
+        return dict(goal=self.goal_pos, tcp=self.agent.tcp_pos)
+
+    def judge(self, state: dict) -> dict:
+        dist = torch.linalg.norm(state["goal"] - state["tcp"], dim=1)
         return dict(
             success=dist < self.success_threshold,
             fail=torch.zeros_like(dist, dtype=torch.bool),

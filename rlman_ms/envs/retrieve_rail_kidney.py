@@ -16,7 +16,7 @@ from mani_skill.utils.structs.pose import Pose
 from rlman_ms import geometry as geo
 from rlman_ms import randomization as rnd
 from rlman_ms.assets import asset_dir
-from rlman_ms.envs.rail_base import GRASP_SENSOR_RANGE, RlmanRailGraspEnv
+from rlman_ms.envs.rail_base import GRASP_SENSOR_RANGE, RlmanRailGraspEnv, rail_off_table
 from rlman_ms.robot import kinematics as kin
 from rlman_ms.utils.quat import angle_between_deg, quat_conj, quat_rotate, quat_to_matrix, quat_z_axis
 
@@ -278,19 +278,23 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
         # base parallel to the surface is the goal direction (goal_direction), not a flag
         return dict(base_on_surface=info["base_height_above_surface"].abs() <= CONTACT_TOLERANCE)
 
-    def evaluate(self):
+    def evaluation_inputs(self) -> dict:
         site_p, site_n = self.target_site  # once per step: goal_pos and goal_direction derive from it
-        base = self.achieved_goal()  # the rail frame's origin is the centre of its suction face
+        # the rail frame's origin is the centre of its suction face
+        return dict(self.grasp_evaluation_inputs(), target_p=site_p, target_n=site_n, base_normal=self.base_normal)
+
+    def judge(self, state: dict) -> dict:
+        site_p, site_n, base = state["target_p"], state["target_n"], state["rail_pos"]
         base_to_site = torch.linalg.norm(site_p - base, dim=1)
-        normal_err = angle_between_deg(self.base_normal, site_n)
+        normal_err = angle_between_deg(state["base_normal"], site_n)
         height = ((base - site_p) * site_n).sum(-1)
-        grasp_site = self.grasp_site_pos
-        tool_to_site = torch.linalg.norm(grasp_site - self.agent.tcp_pos, dim=1)
-        grasped = self.is_grasped()
+        grasp_site = state["site"]
+        tool_to_site = torch.linalg.norm(grasp_site - state["tcp"], dim=1)
+        grasped = state["grasped"]
         success = (base_to_site < self.success_threshold) & (normal_err <= NORMAL_TOLERANCE_DEG) & (height.abs() <= CONTACT_TOLERANCE)
         return dict(
             success=success,
-            fail=self._rail_off_table(),
+            fail=rail_off_table(base),
             is_grasped=grasped,
             grasped_at_site=grasped & (tool_to_site < GRASP_SENSOR_RANGE),
             grasp_site_pos=grasp_site,
@@ -298,8 +302,8 @@ class RlmanRetrieveRailKidneyEnv(RlmanRailGraspEnv):
             base_to_target_dist=base_to_site,
             base_normal_error_deg=normal_err,
             base_height_above_surface=height,
-            rail_tilt_deg=self.rail.tilt_deg(),
-            tool_tilt_deg=self.tool_tilt_deg,
+            rail_tilt_deg=state["rail_tilt_deg"],
+            tool_tilt_deg=state["tool_tilt_deg"],
         )
 
     def _get_obs_extra(self, info: dict):

@@ -19,6 +19,11 @@ def _rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return quat_rotate(q[:, None, :], v)
 
 
+def select_sites(sites: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """(B, 3): site index[b] (B,) of each row of sites (B, S, 3)."""
+    return sites[torch.arange(sites.shape[0], device=sites.device), index]
+
+
 class PAFRail:
     """The rail actor plus its geometry. Rail frame: origin at the centre of the base's contact
     plane, x across, y along, z out of the top; the suction cups face -z."""
@@ -53,13 +58,15 @@ class PAFRail:
 
     def _grasp_site_positions(self) -> torch.Tensor:
         pose = self.pose
-        b = pose.p.shape[0]
-        return pose.p[:, None, :] + _rotate(pose.q, self.site_offsets.expand(b, -1, -1))
+        return self.site_positions_at(pose.p, pose.q)
+
+    def site_positions_at(self, p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """(B, 8, 3) world positions of the grasp sites of a rail at (p (B, 3), q (B, 4))."""
+        return p[:, None, :] + _rotate(q, self.site_offsets.expand(p.shape[0], -1, -1))
 
     def grasp_site_position(self, index: torch.Tensor) -> torch.Tensor:
         """(B, 3) world position of grasp site index[b] of each env."""
-        sites = self.grasp_site_positions()
-        return sites[torch.arange(sites.shape[0], device=sites.device), index]
+        return select_sites(self.grasp_site_positions(), index)
 
     def top_normal(self) -> torch.Tensor:
         """(B, 3) unit normal of the rail's top face (the base faces the opposite way)."""
