@@ -127,6 +127,18 @@ def _frame3_rotation(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
     return torch.stack([x3, y3, z3], dim=-1)
 
 
+_CONSTANTS: dict = {}
+
+
+def _constant(name: str, value, like: torch.Tensor, transpose: bool = False) -> torch.Tensor:
+    """value as a tensor of like's dtype and device, built once per kind (the IK runs every step)."""
+    key = (name, like.dtype, like.device)
+    if key not in _CONSTANTS:
+        t = torch.as_tensor(value, dtype=like.dtype, device=like.device)
+        _CONSTANTS[key] = t.T.contiguous() if transpose else t
+    return _CONSTANTS[key]
+
+
 def inverse_kinematics(
     tcp_pos: torch.Tensor,
     tcp_rot: torch.Tensor,
@@ -142,7 +154,7 @@ def inverse_kinematics(
     so an unreachable target moves the tool as far as the limits allow.
     """
     eps = torch.finfo(tcp_pos.dtype).eps
-    r6 = tcp_rot @ torch.as_tensor(TOOL_ROTATION, dtype=tcp_rot.dtype, device=tcp_rot.device).T
+    r6 = tcp_rot @ _constant("tool_rotation_T", TOOL_ROTATION, tcp_rot, transpose=True)
     y6, z6 = r6[:, :, 1], r6[:, :, 2]
     o6 = tcp_pos - TOOL_TIP_LENGTH * y6
     # The current shaft direction (from the reference joints, else straight down).
