@@ -28,7 +28,8 @@ class Expert:
     control_mode = "pd_ee_delta_pos"
 
     def observe(self, env) -> dict:
-        """What plan() needs from env: (num_envs, ...) tensors, and scalar settings."""
+        """What plan() needs from env: (num_envs, ...) tensors, and scalar settings. The tensors
+        may be views of the simulator's buffers, which the next step overwrites: clone to keep."""
         raise NotImplementedError
 
     def plan(self, state: dict) -> torch.Tensor:
