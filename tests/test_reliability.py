@@ -385,7 +385,7 @@ def test_the_replay_tool_refuses_a_missing_or_corrupt_file_in_one_line(make_path
 def test_a_jaw_closing_on_a_loose_rail_cannot_fling_it():
     """Found by the soak benchmark: random actions in the obstacle task's physical grasp whip the
     wrist at 80 rad/s near a wrist limit at step 775, a closing jaw is kicked to 100 rad/s in one
-    substep and flings the rail 0.4 m. The physical grasp bounds the jaws' speed (50 rad/s); and
+    substep and flings the rail 0.4 m. The physical grasp bounds the jaws' speed (80 rad/s); and
     the jaws close as commanded below it."""
     import gymnasium as gym
 

@@ -38,12 +38,13 @@ def rail_off_table(rail_pos: torch.Tensor) -> torch.Tensor:
 def nearest_site_of(sites: torch.Tensor, point: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Distance (B,) from point (B, 3) to the nearest of sites (B, S, 3), and its index (B,)."""
     return torch.linalg.norm(sites - point[:, None, :], dim=-1).min(dim=1)
-PHYSICAL_JAW_MAX_VELOCITY = 50.0
+PHYSICAL_JAW_MAX_VELOCITY = 80.0
 """rad/s, the jaws' speed bound in the physical grasp. A jaw closing on a loose rail while the
 wrist whipped near its limit was kicked to PhysX's default bound (100 rad/s) in one substep and
 flung the rail 0.4 m (soak, obstacle task, random actions; docs/reliability.md). The driven jaws
-close far slower; contact kicks in expert episodes reach 30-115 rad/s and are cut to this. The
-attach grasp holds the rail by its servo, not by the jaws' contact, and keeps PhysX's bound."""
+close far slower, but contact kicks in expert episodes reach 30-115 rad/s, and the friction grasp
+needs them: at 50 rad/s the kidney expert's E6 success fell from 98.5 to 93.5 %. At 80 the soak is
+clean, the experts hold (docs/grasping.md) and so does the press test (docs/reliability.md). The attach grasp holds the rail by its servo, not by the jaws' contact, and keeps PhysX's bound."""
 GRASP_JAW_THRESHOLD = 0.25
 """Static+ closes below this commanded opening (paper; the old code used 0.3)."""
 GRASP_SENSOR_RANGE = 0.004
