@@ -39,6 +39,11 @@ PARK_POS = (0.0, 0.35, -0.5)
 _CORNERS = torch.tensor([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=torch.float32)
 
 
+def _box_bounds(centre: torch.Tensor, size: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Lower and upper corners of axis-aligned boxes from their centres and side lengths."""
+    return centre - size / 2, centre + size / 2
+
+
 def _points_to_aabb_dist(points: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
     """Distance from points (B, N, 3) to axis-aligned boxes (B, K, 3): (B, N, K); 0 inside."""
     p = points[:, :, None, :]
@@ -122,11 +127,11 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         self._place_obstacles(env_idx)
 
     # ------------------------------------------------------------------ placement
-    def _rail_box(self, pose: Pose):
-        """Centre (B, 3), axes (B, 3, 3) and half sizes (3,) of the rail's bounding box."""
+    def _rail_box(self, p: torch.Tensor, q: torch.Tensor):
+        """Centre (B, 3), axes (B, 3, 3) and half sizes (3,) of the bounding box of a rail at (p, q)."""
         half = self._rail_half
-        centre = pose.p + quat_rotate(pose.q, self._rail_box_offset.expand_as(pose.p))
-        axes = quat_to_matrix(pose.q)  # columns: the rail's x, y, z axes in the world
+        centre = p + quat_rotate(q, self._rail_box_offset.expand_as(p))
+        axes = quat_to_matrix(q)  # columns: the rail's x, y, z axes in the world
         return centre, axes, half
 
     def _predicted_rest_pose(self, p: torch.Tensor, q: torch.Tensor) -> Pose:
@@ -187,11 +192,11 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         l0 = torch.tensor(OBSTACLE_SIDES, device=dev)
         sizes = l0 + (2 * side_draws - 1) * SIDE_JITTER  # (b, 3, 3)
         rest = self._predicted_rest_pose(rail_p, rail_q)
-        rail_c, _, rail_half = self._rail_box(rest)
+        rail_c, _, rail_half = self._rail_box(rest.p, rest.q)
         site = rest.p + quat_rotate(rest.q, site_offset)
         # a rail lying along the x axis (no rail_orientation) is not turned by the jaws
         swing = self._grasp_swing_poses(rest, site) if "rail_orientation" in self.randomized else [rest]
-        swung = [self._rail_box(pose) for pose in swing]
+        swung = [self._rail_box(pose.p, pose.q) for pose in swing]
         sweep_half = rail_half.clone()
         sweep_half[2] += 0.05
         # The tool where it starts, and pointing down at the pickup and at the placing pose.
@@ -242,8 +247,7 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
     # ------------------------------------------------------------------ task
     @property
     def obstacle_bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
-        half = self.obstacle_size / 2
-        return self.obstacle_centre - half, self.obstacle_centre + half
+        return _box_bounds(self.obstacle_centre, self.obstacle_size)
 
     def travel_height(self, carrying: torch.Tensor) -> torch.Tensor:
         """(B,) tool-tip height that clears every obstacle: 8 mm above the tallest, plus the
@@ -263,11 +267,10 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
     def contact_of(self, state: dict) -> torch.Tensor:
         """obstacle_contact()'s tensor part, from the tool (tcp, wrist), the rail's pose and the
         obstacles' centres and sizes."""
-        half_size = state["obstacle_size"] / 2
-        lo, hi = state["obstacle_centre"] - half_size, state["obstacle_centre"] + half_size
+        lo, hi = _box_bounds(state["obstacle_centre"], state["obstacle_size"])
         pts, radii = self._tool_points(state["tcp"], state["wrist"])
         tool_hit = (_points_to_aabb_dist(pts, lo, hi) <= radii[None, :, None] + CONTACT_MARGIN).any(dim=(1, 2))
-        c, axes, half = self._rail_box(Pose.create_from_pq(state["rail_pos"], state["rail_quat"]))
+        c, axes, half = self._rail_box(state["rail_pos"], state["rail_quat"])
         rail_hit = _obb_aabb_overlap(c, axes, half, lo, hi, CONTACT_MARGIN).any(dim=1)
         return tool_hit | rail_hit
 

@@ -29,22 +29,14 @@ from rlman_ms.utils.quat import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 
 GRASP_MODES = ("attach", "physical")
 
-
-def rail_off_table(rail_pos: torch.Tensor) -> torch.Tensor:
-    """(B,) the rail (its base's centre, (B, 3)) fell off the table, out of the scene."""
-    return rail_pos[:, 2] < geo.TABLE_TOP_Z - 0.02
-
-
-def nearest_site_of(sites: torch.Tensor, point: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Distance (B,) from point (B, 3) to the nearest of sites (B, S, 3), and its index (B,)."""
-    return torch.linalg.norm(sites - point[:, None, :], dim=-1).min(dim=1)
 PHYSICAL_JAW_MAX_VELOCITY = 80.0
 """rad/s, the jaws' speed bound in the physical grasp. A jaw closing on a loose rail while the
 wrist whipped near its limit was kicked to PhysX's default bound (100 rad/s) in one substep and
 flung the rail 0.4 m (soak, obstacle task, random actions; docs/reliability.md). The driven jaws
 close far slower, but contact kicks in expert episodes reach 30-115 rad/s, and the friction grasp
 needs them: at 50 rad/s the kidney expert's E6 success fell from 98.5 to 93.5 %. At 80 the soak is
-clean, the experts hold (docs/grasping.md) and so does the press test (docs/reliability.md). The attach grasp holds the rail by its servo, not by the jaws' contact, and keeps PhysX's bound."""
+clean, the experts hold (docs/grasping.md) and so does the press test (docs/reliability.md). The
+attach grasp holds the rail by its servo, not by the jaws' contact, and keeps PhysX's bound."""
 GRASP_JAW_THRESHOLD = 0.25
 """Static+ closes below this commanded opening (paper; the old code used 0.3)."""
 GRASP_SENSOR_RANGE = 0.004
@@ -73,6 +65,17 @@ FIXED_GRASP_SITE = 3
 def _capped(v: torch.Tensor, limit: float) -> torch.Tensor:
     """Vectors v (B, 3) shortened to at most limit (direction kept)."""
     return v * (limit / torch.linalg.norm(v, dim=-1, keepdim=True).clamp_min(limit))
+
+
+
+def rail_off_table(rail_pos: torch.Tensor) -> torch.Tensor:
+    """(B,) the rail (its base's centre, (B, 3)) fell off the table, out of the scene."""
+    return rail_pos[:, 2] < geo.TABLE_TOP_Z - 0.02
+
+
+def nearest_site_of(sites: torch.Tensor, point: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distance (B,) from point (B, 3) to the nearest of sites (B, S, 3), and its index (B,)."""
+    return torch.linalg.norm(sites - point[:, None, :], dim=-1).min(dim=1)
 
 
 class RailTaskMixin:

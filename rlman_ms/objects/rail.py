@@ -66,10 +66,7 @@ class PAFRail:
 
     def grasp_site_position(self, index: torch.Tensor) -> torch.Tensor:
         """(B, 3) world position of grasp site index[b] of each env."""
-        if self.step_cache.live and self.step_cache.has("rail_sites"):
-            return select_sites(self.grasp_site_positions(), index)
-        pose = self.pose  # only the one site (the same arithmetic as for all eight)
-        return pose.p + quat_rotate(pose.q, self.site_offsets[index])
+        return select_sites(self.grasp_site_positions(), index)
 
     def top_normal(self) -> torch.Tensor:
         """(B, 3) unit normal of the rail's top face (the base faces the opposite way)."""

@@ -32,18 +32,6 @@ STEP_SLACK = 0.0005
 """...plus this many metres (the tool lags its targets by a fraction of a millimetre)."""
 
 
-_LIMITS: dict = {}
-
-
-def _arm_limits(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The arm's joint limits as tensors of like's dtype and device (built once per kind)."""
-    key = (like.dtype, like.device)
-    if key not in _LIMITS:
-        _LIMITS[key] = (torch.as_tensor(kin.ARM_LOWER, dtype=like.dtype, device=like.device),
-                        torch.as_tensor(kin.ARM_UPPER, dtype=like.dtype, device=like.device))
-    return _LIMITS[key]
-
-
 def held_orientation_target(prev_p: torch.Tensor, delta_p: torch.Tensor, hold_q: torch.Tensor):
     """pd_ee_delta_pos's target in the root frame: the position stepped by delta_p (B, 3), the
     orientation held at hold_q (B, 4), the one the episode started with."""
@@ -60,7 +48,7 @@ def joint_targets(target_p: torch.Tensor, target_q: torch.Tensor, q_now: torch.T
     stay at q_now. Returns (the kept target position, the joint targets)."""
     target_p = torch.cat([target_p[:, :2], target_p[:, 2:].clamp(max=-min_tcp_depth)], dim=1)
     q = kin.inverse_kinematics(target_p, quat_to_matrix(target_q), q_reference=q_now, clip_to_limits=False)
-    lower, upper = _arm_limits(q)
+    lower, upper = kin.constant_tensor("arm_lower", kin.ARM_LOWER, q), kin.constant_tensor("arm_upper", kin.ARM_UPPER, q)
     clipped = torch.maximum(torch.minimum(q, upper), lower).to(q_now.dtype)
     if bool(((q < lower) | (q > upper)).any()):
         reach = torch.linalg.norm(target_p - tcp_now_p, dim=1)

@@ -130,8 +130,9 @@ def _frame3_rotation(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
 _CONSTANTS: dict = {}
 
 
-def _constant(name: str, value, like: torch.Tensor, transpose: bool = False) -> torch.Tensor:
-    """value as a tensor of like's dtype and device, built once per kind (the IK runs every step)."""
+def constant_tensor(name: str, value, like: torch.Tensor, transpose: bool = False) -> torch.Tensor:
+    """value as a tensor of like's dtype and device, built once per name and kind (the IK and the
+    controllers use these every step)."""
     key = (name, like.dtype, like.device)
     if key not in _CONSTANTS:
         t = torch.as_tensor(value, dtype=like.dtype, device=like.device)
@@ -154,7 +155,7 @@ def inverse_kinematics(
     so an unreachable target moves the tool as far as the limits allow.
     """
     eps = torch.finfo(tcp_pos.dtype).eps
-    r6 = tcp_rot @ _constant("tool_rotation_T", TOOL_ROTATION, tcp_rot, transpose=True)
+    r6 = tcp_rot @ constant_tensor("tool_rotation_T", TOOL_ROTATION, tcp_rot, transpose=True)
     y6, z6 = r6[:, :, 1], r6[:, :, 2]
     o6 = tcp_pos - TOOL_TIP_LENGTH * y6
     # The current shaft direction (from the reference joints, else straight down).

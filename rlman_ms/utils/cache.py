@@ -23,9 +23,6 @@ class StepCache:
             value = self._values[key] = compute()
         return value
 
-    def has(self, key: str) -> bool:
-        return key in self._values
-
     def start(self) -> None:
         """The scene has just stopped moving: cache from here on."""
         self._values.clear()
