@@ -14,6 +14,12 @@ PickCube-v1 in the same configuration. For the one-process state configurations 
 reports the PhysX share: the time spent in the scene's physics step over the time in env.step
 (random, non-zero actions; the rest is Python and tensor work around PhysX). The table goes to
 stdout with the machine (CPU model, cores, torch threads) above it.
+
+    python -m rlman_ms.bench --frame-breakdown   # where an endoscope frame's time goes
+
+prints, per task, the time of one endoscope capture at several resolutions, and at 320 x 240
+with only the robot visible (the scene's actors hidden): what a frame costs per pixel and per
+object on this renderer.
 """
 from __future__ import annotations
 
@@ -137,6 +143,42 @@ def bench_gpu(env_id: str, num_envs: int, steps: int, control_mode: str) -> floa
     return rate
 
 
+FRAME_SIZES = ((64, 64), (128, 128), (320, 240), (640, 480))
+
+
+def frame_breakdown(env_id: str, captures: int = 50) -> dict[str, float]:
+    """Milliseconds per endoscope capture (render + readback) at FRAME_SIZES, and at 320 x 240
+    with the scene's actors hidden (the robot alone)."""
+    import sapien
+
+    def capture_ms(cam) -> float:
+        for _ in range(3):
+            cam.capture()
+        t = time.perf_counter()
+        for _ in range(captures):
+            cam.capture()
+        return 1e3 * (time.perf_counter() - t) / captures
+
+    out = {}
+    for width, height in FRAME_SIZES:
+        env = gym.make(env_id, obs_mode="rgb", render_backend="gpu", sensor_configs=dict(width=width, height=height))
+        env.reset(seed=0)
+        scene = env.unwrapped.scene
+        cam = scene.sensors["endoscope"]
+        scene.update_render()
+        out[f"{width}x{height}"] = capture_ms(cam)
+        if (width, height) == (320, 240):
+            for actor in scene.actors.values():
+                for entity in actor._objs:
+                    body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
+                    if body is not None:
+                        body.visibility = 0.0
+            scene.update_render()
+            out["320x240 robot only"] = capture_ms(cam)
+        env.close()
+    return out
+
+
 def main(argv=None) -> int:
     import rlman_ms
 
@@ -149,7 +191,21 @@ def main(argv=None) -> int:
     parser.add_argument("--sim-backend", default="physx_cpu")
     parser.add_argument("--num-envs", type=int, default=1024, help="GPU sim only")
     parser.add_argument("--json", help="also write the results to this JSON file")
+    parser.add_argument("--frame-breakdown", action="store_true",
+                        help="instead of the table: ms per endoscope capture by resolution and with the robot alone")
     args = parser.parse_args(argv)
+    if args.frame_breakdown:
+        import mani_skill.envs  # noqa: F401
+
+        rows = {env_id: frame_breakdown(env_id) for env_id in args.env_ids}
+        names = list(next(iter(rows.values())))
+        print("ms per endoscope capture:\n\n| env | " + " | ".join(names) + " |")
+        print("|" + "---|" * (len(names) + 1))
+        for env_id, row in rows.items():
+            print(f"| {env_id} | " + " | ".join(f"{row[n]:.2f}" for n in names) + " |")
+        if args.json:
+            atomic_write_json(args.json, dict(machine=machine(), capture_ms=rows))
+        return 0
 
     results: dict[str, dict[str, float]] = {}
     shares: dict[str, dict[str, float]] = {}
