@@ -213,6 +213,9 @@ class Run:
         if norm is not None:
             norm.save(str(tmp / "vecnormalize.pkl"))
         torch.save(dict(python=random.getstate(), numpy=np.random.get_state(), torch=torch.get_rng_state()), tmp / "rng.pt")
+        curricula = curriculum_states(venv)
+        if curricula is not None:
+            (tmp / "curriculum.json").write_text(json.dumps(curricula))
         self.progress.wall_time_s = self.wall_time()
         self.progress.finished_steps = int(model.num_timesteps)
         (tmp / "progress.json").write_text(json.dumps(self.progress.__dict__))
@@ -254,6 +257,9 @@ class Run:
         for k in ("success_at_end", "success_once", "fail_once", "return", "final_distance"):
             model.logger.record(f"eval/{k}", row[k])
         model.logger.record("time/epoch", self.progress.epoch)
+        curricula = curriculum_states(venv)
+        if curricula is not None:
+            model.logger.record("train/curriculum_back", float(np.mean([c["back"] for c in curricula])))
         model.logger.dump(model.num_timesteps)
         self.save_checkpoint(model, venv)
         return row
@@ -282,11 +288,22 @@ class Run:
                        epochs=self.progress.epoch, train_episodes=self.progress.train_episodes,
                        wall_time_s=round(self.wall_time(), 1), final=final, test=final[cfg.eval_volume],
                        rlman_ms_version=rlman_ms.__version__, **self.progress.extra, **(extra or {}))
+        curricula = curriculum_states(venv)
+        if curricula is not None:
+            summary["curriculum"] = curricula
         if cfg.volume != cfg.eval_volume:
             summary["generalisation_gap"] = final[cfg.volume]["success_at_end"] - final[cfg.eval_volume]["success_at_end"]
         atomic_write_json(self.out / "summary.json", summary, default=str)
         shutil.rmtree(self.ckpt, ignore_errors=True)  # the run is complete: final_model.zip replaces it
         return summary
+
+
+def curriculum_states(venv) -> Optional[list]:
+    """The training envs' start curricula (rlman_ms.learning.ReverseCurriculumResets), one per
+    env, or None where they have none."""
+    if not venv.has_attr("curriculum_state"):
+        return None
+    return venv.env_method("curriculum_state")
 
 
 def vec_normalize(venv):
@@ -366,6 +383,9 @@ def train(run: Run, build_model: Callable, *, normalize: bool = True, after_buil
         model.tensorboard_log = str(run.out / "tb")
         if run.off_policy and (run.ckpt / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(run.ckpt / "replay_buffer.pkl")
+        if (run.ckpt / "curriculum.json").is_file():
+            for i, state in enumerate(json.loads((run.ckpt / "curriculum.json").read_text())):
+                venv.env_method("load_curriculum_state", state, indices=[i])
         print(f"resumed {run.out} at epoch {run.progress.epoch}, {model.num_timesteps} env steps")
     elif src is not None:
         model = run.algo.load(src / "final_model.zip", venv, cfg)

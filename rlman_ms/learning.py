@@ -239,17 +239,98 @@ class DemoStateResets(gym.Wrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             self.rng = np.random.default_rng([int(seed), 7919])
-        if self.prob > 0 and self.rng.random() < self.prob:
-            i = int(self.rng.integers(len(self.states)))
-            t = int(self.rng.integers(self.lengths[i] - 1))  # not the last state: something is left to do
-            u = self.env.unwrapped
-            u.set_state_dict(index_state(self.states[i], t))
-            if isinstance(self.env, GoalEnvWrapper):
-                obs = self.env.observation_from_env()
-            else:
-                obs = _scalar(u.get_obs(u.get_info()))
-            info = _unbatch_info(u.get_info())
+        start = self.pick_start() if self.prob > 0 and self.rng.random() < self.prob else None
+        if start is not None:
+            obs, info = self.start_from(*start)
         return obs, info
+
+    def pick_start(self) -> Optional[tuple[int, int]]:
+        """(demo, step) of a demo-state start: a random step of a random demo."""
+        i = int(self.rng.integers(len(self.states)))
+        return i, int(self.rng.integers(self.lengths[i] - 1))  # not the last state: something is left to do
+
+    def start_from(self, i: int, t: int) -> tuple:
+        """Set the env to step t of demo i; (observation, info) as reset returns them."""
+        u = self.env.unwrapped
+        u.set_state_dict(index_state(self.states[i], t))
+        if isinstance(self.env, GoalEnvWrapper):
+            obs = self.env.observation_from_env()
+        else:
+            obs = _scalar(u.get_obs(u.get_info()))
+        return obs, _unbatch_info(u.get_info())
+
+
+class ReverseCurriculumResets(DemoStateResets):
+    """A reverse curriculum over demo states, after RFCL (Tao et al., ICLR 2024), with one start
+    offset shared by all demos. With probability `prob` an episode starts `back` steps before the
+    end of a random demo (a step drawn in [end - back, end - back + step), at least 0) and lasts
+    `back + hold` steps (truncated, not terminal; never more than the task's limit): long enough
+    to redo the demo's last `back` steps and then hold the goal. It counts as a success when the
+    goal holds at its last step. Once `window` such episodes have ended and at least `threshold`
+    of them succeeded, `back` grows by `step` and the count starts again, so the starts move from
+    the demos' ends towards their initial states as the policy learns; the other episodes start
+    from the task's own initial states. `curriculum_state()` / `load_curriculum_state()` save and
+    restore the curriculum with a run's checkpoint."""
+
+    def __init__(self, env: gym.Env, path, prob: float, *, step: int = 5, window: int = 20, threshold: float = 0.6,
+                 hold: int = 50, seed: Optional[int] = None):
+        super().__init__(env, path, prob, seed)
+        for name, v in (("step", step), ("window", window), ("hold", hold)):
+            if int(v) != v or v < 1:
+                raise ValueError(f"curriculum {name} must be a whole number >= 1, got {v}")
+        if not 0.0 < threshold <= 1.0:
+            raise ValueError(f"curriculum threshold must lie in (0, 1], got {threshold}")
+        self.step_size, self.window, self.threshold, self.hold = int(step), int(window), float(threshold), int(hold)
+        self.limit = int(env.spec.max_episode_steps) if env.spec and env.spec.max_episode_steps else None
+        self.back = self.step_size
+        self.outcomes: list[bool] = []
+        self.horizon: Optional[int] = None  # steps left in a curriculum episode; None: a task episode
+
+    @property
+    def done(self) -> bool:
+        """Every demo's curriculum start is its initial state."""
+        return self.back >= int(self.lengths.max())
+
+    def pick_start(self) -> tuple[int, int]:
+        i = int(self.rng.integers(len(self.states)))
+        last = int(self.lengths[i]) - 1  # index of the demo's final state
+        t = max(0, last - self.back + int(self.rng.integers(self.step_size)))
+        return i, min(t, last - 1)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self.rng = np.random.default_rng([int(seed), 7919])
+        self.horizon = None
+        if self.prob > 0 and self.rng.random() < self.prob:
+            i, t = self.pick_start()
+            obs, info = self.start_from(i, t)
+            self.horizon = self.back + self.hold if self.limit is None else min(self.back + self.hold, self.limit)
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.horizon is not None:
+            self.horizon -= 1
+            truncated = truncated or self.horizon <= 0
+            if terminated or truncated:
+                self.record(bool(info.get("success", False)))
+                self.horizon = None
+        return obs, reward, terminated, truncated, info
+
+    def record(self, success: bool) -> None:
+        """One finished curriculum episode; moves the starts back once a window has succeeded."""
+        self.outcomes.append(success)
+        if len(self.outcomes) >= self.window:
+            if np.mean(self.outcomes) >= self.threshold and not self.done:
+                self.back += self.step_size
+            self.outcomes = []
+
+    def curriculum_state(self) -> dict:
+        return dict(back=self.back, outcomes=list(self.outcomes), done=self.done)
+
+    def load_curriculum_state(self, state: dict) -> None:
+        self.back, self.outcomes = int(state["back"]), [bool(x) for x in state["outcomes"]]
 
 
 def _state_len(states) -> int:

@@ -2,7 +2,9 @@
 al. 2018: a second replay buffer of demo transitions (HER-relabelled too), sampled beside the
 agent's own in every update, and a behaviour-cloning loss on the demo samples, filtered by the
 critic (Q-filter: clone a demo action only where the critic rates it above the policy's action).
-With demo_reset_prob a share of the training episodes start from demo states. td3: TD3 instead
+With demo_reset_prob a share of the training episodes start from demo states: random ones, or
+with demo_curriculum a reverse curriculum that starts them near the demos' ends and moves the
+starts back as the policy succeeds from them (rlman_ms.learning.ReverseCurriculumResets). td3: TD3 instead
 of DDPG (twin critics, delayed actor, target smoothing).
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
@@ -21,7 +23,7 @@ from tqdm import tqdm
 from baselines.config import BOOL, FLOAT, INT, Param, non_negative, positive, probability, repo_path
 from baselines.run import train as run_training
 from rlman_ms.demos import convert, load_goal_transitions, load_trajectories
-from rlman_ms.learning import DemoStateResets
+from rlman_ms.learning import DemoStateResets, ReverseCurriculumResets
 
 OFF_POLICY = True
 PARAMS = {
@@ -38,6 +40,12 @@ PARAMS = {
     "noise": Param(0.2, FLOAT, "std of the Gaussian exploration noise", check=non_negative),
     "learning_starts": Param(1000, INT, "random steps before the first update", check=non_negative),
     "demo_reset_prob": Param(0.0, FLOAT, "share of training episodes that start from a random demo state", check=probability),
+    "demo_curriculum": Param(False, BOOL, "demo-state starts as a reverse curriculum (from the demos' ends backwards)"),
+    "curriculum_step": Param(5, INT, "curriculum: steps the starts move back each time", check=positive),
+    "curriculum_window": Param(20, INT, "curriculum: curriculum episodes judged before each move", check=positive),
+    "curriculum_threshold": Param(0.6, FLOAT, "curriculum: success share of a window that moves the starts back",
+                                  check=lambda v: None if 0.0 < v <= 1.0 else "must lie in (0, 1]"),
+    "curriculum_hold": Param(50, INT, "curriculum: steps a curriculum episode lasts past its demo's end", check=positive),
     "fail_ends_episode": Param(False, BOOL, "end training episodes at the first fail, valued as an absorbing failure"),
     "bc_pretrain_steps": Param(0, INT, "BC (actor) and TD (critic) updates on the demos before the first env step", check=non_negative),
     "n_sampled_goal": Param(4, INT, "HER: relabelled goals per transition", check=positive),
@@ -57,6 +65,8 @@ def check(cfg) -> list[str]:
         errors.append("num_envs: ddpg_her trains one env in-process (1)")
     if cfg.obs_mode != "state":
         errors.append("obs_mode: ddpg_her trains on (goal) state observations")
+    if cfg.demo_curriculum and not cfg.demo_reset_prob:
+        errors.append("demo_curriculum: needs demo_reset_prob > 0 (the share of curriculum starts)")
     for key, default in (("demo_reset_prob", 0.0), ("bc_pretrain_steps", 0), ("q_filter", True)):
         if getattr(cfg, key) != default and not cfg.demos:
             errors.append(f"{key}: needs demos")
@@ -233,7 +243,11 @@ def demo_buffer(path, run, venv, n_sampled_goal: int) -> HerReplayBuffer:
 def train(run) -> dict:
     cfg = run.cfg
     demos = repo_path(cfg.demos)
-    if cfg.demo_reset_prob:
+    if cfg.demo_curriculum:
+        run.wrap_train_env = lambda env: ReverseCurriculumResets(
+            env, demos, cfg.demo_reset_prob, step=cfg.curriculum_step, window=cfg.curriculum_window,
+            threshold=cfg.curriculum_threshold, hold=cfg.curriculum_hold)
+    elif cfg.demo_reset_prob:
         run.wrap_train_env = lambda env: DemoStateResets(env, demos, cfg.demo_reset_prob)
     if cfg.fail_ends_episode:
         run.make_kwargs = dict(fail_ends_episode=True)
