@@ -384,8 +384,10 @@ def train(run: Run, build_model: Callable, *, normalize: bool = True, after_buil
         if run.off_policy and (run.ckpt / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(run.ckpt / "replay_buffer.pkl")
         if (run.ckpt / "curriculum.json").is_file():
-            for i, state in enumerate(json.loads((run.ckpt / "curriculum.json").read_text())):
+            curricula = json.loads((run.ckpt / "curriculum.json").read_text())
+            for i, state in enumerate(curricula):
                 venv.env_method("load_curriculum_state", state, indices=[i])
+            print(f"curriculum restored: starts {[c['back'] for c in curricula]} steps before the demos' ends")
         print(f"resumed {run.out} at epoch {run.progress.epoch}, {model.num_timesteps} env steps")
     elif src is not None:
         model = run.algo.load(src / "final_model.zip", venv, cfg)

@@ -262,9 +262,18 @@ def checkpoint_progress(out, folders):
     return None
 
 
-@pytest.mark.parametrize("algo,total,kill_epoch", [("ddpg_her", 800, 3), ("dagger", 400, 2)])
-def test_resume_after_kill(tmp_path, capsys, algo, total, kill_epoch):
-    config = write_config(tmp_path, algo=algo, env_id="RlmanReachTarget-v1", learning_starts=100)
+CURRICULUM = dict(env_id="RlmanPickRail-v1", demo_reset_prob=1.0, demo_curriculum=True, curriculum_hold=95)
+"""Every episode on a demo curriculum; its episodes keep the task's 100 steps (5 + 95), so epochs count as usual."""
+
+
+@pytest.mark.parametrize("algo,total,kill_epoch,settings", [("ddpg_her", 800, 3, {}), ("dagger", 400, 2, {}),
+                                                            ("ddpg_her", 600, 2, CURRICULUM)],
+                         ids=["ddpg_her", "dagger", "ddpg_her_curriculum"])
+def test_resume_after_kill(tmp_path, capsys, request, algo, total, kill_epoch, settings):
+    settings = dict(settings)
+    if settings.get("demo_curriculum"):
+        settings["demos"] = str(request.getfixturevalue("pick_demos"))
+    config = write_config(tmp_path, algo=algo, **{"env_id": "RlmanReachTarget-v1", **settings}, learning_starts=100)
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "baselines.train", "--config", str(config), "--out", str(out), "--no-progress",
            *sets(f"total_steps={total}")]
@@ -297,8 +306,14 @@ def test_resume_after_kill(tmp_path, capsys, algo, total, kill_epoch):
         train(config, out, f"total_steps={total}", "learning_starts=99", extra=["--resume"])
     capsys.readouterr()
     train(config, out, f"total_steps={total}", extra=["--resume"])
-    assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"resumed {out} at epoch {at_kill['epoch']}, {at_kill['finished_steps']} env steps" in printed
+    if settings.get("demo_curriculum"):  # the start curriculum comes back with the checkpoint
+        assert "curriculum restored: starts [5] steps before the demos' ends" in printed
     rows, summary = check_outputs(out, total)
+    if settings.get("demo_curriculum"):
+        # every training episode's outcome is there, those before the kill included (no window of 20 closed)
+        assert summary["curriculum"][0]["back"] == 5 and len(summary["curriculum"][0]["outcomes"]) == total // 100
     assert summary["wall_time_s"] >= at_kill["wall_time_s"]
     # the resumed part's TensorBoard log is in the moved folder, and nothing was written to the old one
     assert {p.name for p in (out / "tb").rglob("events.out.tfevents*")} - tb_before

@@ -154,6 +154,68 @@ def test_demo_state_resets_start_episodes_in_demo_states():
     env.close(); plain.close()
 
 
+def _flat_state(state) -> np.ndarray:
+    if isinstance(state, dict):
+        return np.concatenate([_flat_state(state[k]) for k in sorted(state)])
+    return np.asarray(state, dtype=np.float64).ravel()
+
+
+def test_reverse_curriculum_starts_near_the_demo_ends_and_moves_back_on_success():
+    from rlman_ms.demos import index_state
+    from rlman_ms.learning import ReverseCurriculumResets
+
+    path = "demos/RlmanPickRail-v1/scripted/trajectory.h5"
+    env = make_env("RlmanPickRail-v1", "goal", reward_mode="sparse", ignore_terminations=True)
+    cur = ReverseCurriculumResets(env, path, prob=1.0, step=5, window=4, threshold=0.5, hold=3)
+    u = env.unwrapped
+    demo_states = [[_flat_state(index_state(st, t)) for t in range(n)] for st, n in zip(cur.states, cur.lengths)]
+
+    def start_index():
+        """(demo, step) whose recorded state the env is in now."""
+        now = _flat_state(u.get_state_dict())
+        return min(((i, t) for i in range(len(demo_states)) for t in range(len(demo_states[i]))),
+                   key=lambda it: np.abs(demo_states[it[0]][it[1]] - now).max())
+
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    for seed in range(3):
+        cur.reset(seed=seed)
+        i, t = start_index()
+        assert np.abs(demo_states[i][t] - _flat_state(u.get_state_dict())).max() < 1e-5
+        last = cur.lengths[i] - 1
+        assert last - 5 <= t <= last - 1, (i, t, last)  # within `back` steps of the demo's end
+        truncs = [env_out[3] for env_out in (cur.step(zero) for _ in range(8))]
+        assert truncs == [False] * 7 + [True]  # back + hold steps, then truncated (not terminated)
+        assert cur.horizon is None
+    assert len(cur.outcomes) == 3 and cur.back == 5
+    # a window at the threshold moves every start back by a step; a window below it does not
+    cur.outcomes = []
+    for ok in (True, False, True, False):
+        cur.record(ok)
+    assert cur.back == 10 and cur.outcomes == []
+    for ok in (True, False, False, False):
+        cur.record(ok)
+    assert cur.back == 10
+    saved = cur.curriculum_state()
+    cur.record(True)
+    cur.load_curriculum_state(saved)
+    assert cur.curriculum_state() == saved
+    # once back exceeds every demo, the starts are the demos' initial states
+    cur.back = int(cur.lengths.max()) + 5
+    assert cur.done and all(cur.pick_start()[1] == 0 for _ in range(10))
+    # prob 0: the task's own episodes, no horizon of the curriculum
+    cur.prob = 0.0
+    plain = make_env("RlmanPickRail-v1", "goal", reward_mode="sparse")
+    a, _ = cur.reset(seed=11)
+    b, _ = plain.reset(seed=11)
+    np.testing.assert_allclose(a["observation"], b["observation"], atol=1e-6)
+    assert cur.horizon is None
+    for bad, message in ((dict(step=0), "step must be a whole number"), (dict(threshold=0.0), "threshold must lie in"),
+                         (dict(hold=2.5), "hold must be a whole number")):
+        with pytest.raises(ValueError, match=message):
+            ReverseCurriculumResets(env, path, prob=0.5, **bad)
+    env.close(); plain.close()
+
+
 def test_goal_features_scale_the_goals_and_resolve_millimetres():
     import torch
 
