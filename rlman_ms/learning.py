@@ -266,8 +266,10 @@ class ReverseCurriculumResets(DemoStateResets):
     end of a random demo (a step drawn in [end - back, end - back + step), at least 0) and lasts
     `back + hold` steps (truncated, not terminal; never more than the task's limit): long enough
     to redo the demo's last `back` steps and then hold the goal. It counts as a success when the
-    goal holds at its last step. Once `window` such episodes have ended and at least `threshold`
-    of them succeeded, `back` grows by `step` and the count starts again, so the starts move from
+    goal is met at any of its steps: the training policy explores with noise that can knock a
+    placed rail off its 3 mm goal again, and what the curriculum asks is whether the policy gets
+    there from that start (holding it is what the sparse reward teaches). Once `window` such
+    episodes have ended and at least `threshold` of them succeeded, `back` grows by `step` and the count starts again, so the starts move from
     the demos' ends towards their initial states as the policy learns; the other episodes start
     from the task's own initial states. `curriculum_state()` / `load_curriculum_state()` save and
     restore the curriculum with a run's checkpoint."""
@@ -285,6 +287,7 @@ class ReverseCurriculumResets(DemoStateResets):
         self.back = self.step_size
         self.outcomes: list[bool] = []
         self.horizon: Optional[int] = None  # steps left in a curriculum episode; None: a task episode
+        self.reached = False  # the goal was met in this curriculum episode
 
     @property
     def done(self) -> bool:
@@ -301,7 +304,7 @@ class ReverseCurriculumResets(DemoStateResets):
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             self.rng = np.random.default_rng([int(seed), 7919])
-        self.horizon = None
+        self.horizon, self.reached = None, False
         if self.prob > 0 and self.rng.random() < self.prob:
             i, t = self.pick_start()
             obs, info = self.start_from(i, t)
@@ -312,9 +315,10 @@ class ReverseCurriculumResets(DemoStateResets):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if self.horizon is not None:
             self.horizon -= 1
+            self.reached = self.reached or bool(info.get("success", False))
             truncated = truncated or self.horizon <= 0
             if terminated or truncated:
-                self.record(bool(info.get("success", False)))
+                self.record(self.reached)
                 self.horizon = None
         return obs, reward, terminated, truncated, info
 

@@ -183,9 +183,11 @@ def test_reverse_curriculum_starts_near_the_demo_ends_and_moves_back_on_success(
         assert np.abs(demo_states[i][t] - _flat_state(u.get_state_dict())).max() < 1e-5
         last = cur.lengths[i] - 1
         assert last - 5 <= t <= last - 1, (i, t, last)  # within `back` steps of the demo's end
-        truncs = [env_out[3] for env_out in (cur.step(zero) for _ in range(8))]
-        assert truncs == [False] * 7 + [True]  # back + hold steps, then truncated (not terminated)
+        outs = [cur.step(zero) for _ in range(8)]
+        assert [o[3] for o in outs] == [False] * 7 + [True]  # back + hold steps, then truncated (not terminated)
         assert cur.horizon is None
+        # the episode counts as a success when the goal was met at any of its steps
+        assert cur.outcomes[-1] == any(bool(o[4]["success"]) for o in outs)
     assert len(cur.outcomes) == 3 and cur.back == 5
     # a window at the threshold moves every start back by a step; a window below it does not
     cur.outcomes = []
