@@ -718,3 +718,18 @@ def test_the_common_flags_set_config_keys_and_algo_runs_without_a_config(tmp_pat
                               capture_output=True, text=True, timeout=120)
         assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-1500:]
         assert not (tmp_path / "x").exists()
+
+
+def test_the_noisy_expert_check_counts_the_experts_success(capsys):
+    from baselines.exploration import main, noisy_expert_success
+
+    clean = noisy_expert_success("RlmanReachRail-v1", 0.0, 0.0, 2, progress=False)
+    assert clean == dict(success_once=1.0, success_at_end=1.0, fail=0.0)  # the expert itself solves its seeds
+    # every action replaced by a uniform random one: the random policy, which does not reach 3 mm
+    noisy = noisy_expert_success("RlmanReachRail-v1", 1.0, 0.0, 2, progress=False)
+    assert noisy["success_once"] == 0.0
+    with pytest.raises(ValueError, match="random_eps must lie in"):
+        noisy_expert_success("RlmanReachRail-v1", 1.5, 0.0, 1)
+    with pytest.raises(SystemExit):
+        main(["--env-id", "RlmanReachRail-v1", "--settings", "0.3"])
+    assert "random_eps,noise pairs" in capsys.readouterr().err
