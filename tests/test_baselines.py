@@ -730,6 +730,8 @@ def test_the_noisy_expert_check_counts_the_experts_success(capsys):
     assert noisy["success_once"] == 0.0
     with pytest.raises(ValueError, match="random_eps must lie in"):
         noisy_expert_success("RlmanReachRail-v1", 1.5, 0.0, 1)
+    with pytest.raises(ValueError, match="noise_on must be one of"):
+        noisy_expert_success("RlmanReachRail-v1", 0.0, 0.1, 1, noise_on="wrist")
     with pytest.raises(SystemExit):
         main(["--env-id", "RlmanReachRail-v1", "--settings", "0.3"])
     assert "random_eps,noise pairs" in capsys.readouterr().err

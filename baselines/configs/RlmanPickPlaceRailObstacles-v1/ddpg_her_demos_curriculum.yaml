@@ -12,7 +12,7 @@ curriculum_hold: 30
 fail_ends_episode: true
 epoch_episodes: 100
 # Gaussian noise only, and less of it: with HER's defaults (30 % uniform random actions, std 0.2)
-# the scripted expert itself succeeds in 0 of 10 obstacle episodes (the noisy jaw action drops
-# the rail); with std 0.1 and no random actions in 10 of 10 (docs/learning.md)
+# the scripted expert itself succeeds in 0 of 10 obstacle episodes (the noise on the arm keeps
+# the arm off its millimetre goals); with std 0.1 and no random actions in 10 of 10 (docs/learning.md)
 noise: 0.1
 random_eps: 0.0
