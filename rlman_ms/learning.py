@@ -239,12 +239,11 @@ class DemoStateResets(gym.Wrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             self.rng = np.random.default_rng([int(seed), 7919])
-        start = self.pick_start() if self.prob > 0 and self.rng.random() < self.prob else None
-        if start is not None:
-            obs, info = self.start_from(*start)
+        if self.prob > 0 and self.rng.random() < self.prob:
+            obs, info = self.start_from(*self.pick_start())
         return obs, info
 
-    def pick_start(self) -> Optional[tuple[int, int]]:
+    def pick_start(self) -> tuple[int, int]:
         """(demo, step) of a demo-state start: a random step of a random demo."""
         i = int(self.rng.integers(len(self.states)))
         return i, int(self.rng.integers(self.lengths[i] - 1))  # not the last state: something is left to do
@@ -269,9 +268,9 @@ class ReverseCurriculumResets(DemoStateResets):
     goal is met at any of its steps: the training policy explores with noise that can knock a
     placed rail off its 3 mm goal again, and what the curriculum asks is whether the policy gets
     there from that start (holding it is what the sparse reward teaches). Once `window` such
-    episodes have ended and at least `threshold` of them succeeded, `back` grows by `step` and the count starts again, so the starts move from
-    the demos' ends towards their initial states as the policy learns; the other episodes start
-    from the task's own initial states. `curriculum_state()` / `load_curriculum_state()` save and
+    episodes have ended and at least `threshold` of them succeeded, `back` grows by `step` and the
+    count starts again, so the starts move from the demos' ends towards their initial states as
+    the policy learns; the other episodes start from the task's own initial states. `curriculum_state()` / `load_curriculum_state()` save and
     restore the curriculum with a run's checkpoint."""
 
     def __init__(self, env: gym.Env, path, prob: float, *, step: int = 5, window: int = 20, threshold: float = 0.6,
@@ -306,8 +305,7 @@ class ReverseCurriculumResets(DemoStateResets):
             self.rng = np.random.default_rng([int(seed), 7919])
         self.horizon, self.reached = None, False
         if self.prob > 0 and self.rng.random() < self.prob:
-            i, t = self.pick_start()
-            obs, info = self.start_from(i, t)
+            obs, info = self.start_from(*self.pick_start())
             self.horizon = self.back + self.hold if self.limit is None else min(self.back + self.hold, self.limit)
         return obs, info
 
