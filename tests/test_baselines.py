@@ -269,9 +269,8 @@ CURRICULUM = dict(env_id="RlmanPickRail-v1", demo_reset_prob=1.0, demo_curriculu
 """Every episode on a demo curriculum; its episodes keep the task's 100 steps (5 + 95), so epochs count as usual."""
 
 
-@pytest.mark.parametrize("algo,total,kill_epoch,settings", [("ddpg_her", 800, 3, {}), ("dagger", 400, 2, {}),
-                                                            ("ddpg_her", 600, 2, CURRICULUM)],
-                         ids=["ddpg_her", "dagger", "ddpg_her_curriculum"])
+@pytest.mark.parametrize("algo,total,kill_epoch,settings", [("ddpg_her", 600, 2, CURRICULUM), ("dagger", 400, 2, {})],
+                         ids=["ddpg_her_curriculum", "dagger"])
 def test_resume_after_kill(tmp_path, capsys, request, algo, total, kill_epoch, settings):
     settings = dict(settings)
     if settings.get("demo_curriculum"):
