@@ -4,8 +4,8 @@ agent's own in every update, and a behaviour-cloning loss on the demo samples, f
 critic (Q-filter: clone a demo action only where the critic rates it above the policy's action).
 With demo_reset_prob a share of the training episodes start from demo states: random ones, or
 with demo_curriculum a reverse curriculum that starts them near the demos' ends and moves the
-starts back as the policy succeeds from them (rlman_ms.learning.ReverseCurriculumResets). td3: TD3 instead
-of DDPG (twin critics, delayed actor, target smoothing).
+starts back as the policy succeeds from them (rlman_ms.learning.ReverseCurriculumResets).
+td3: TD3 instead of DDPG (twin critics, delayed actor, target smoothing).
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
 training control mode with ManiSkill's replay tool first (into <run>/demos/).
