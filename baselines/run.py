@@ -306,6 +306,13 @@ def curriculum_states(venv) -> Optional[list]:
     return venv.env_method("curriculum_state")
 
 
+def restore_curricula(venv, curricula: list) -> None:
+    """Give each training env its saved start curriculum back (--resume, --continue-from)."""
+    for i, state in enumerate(curricula):
+        venv.env_method("load_curriculum_state", state, indices=[i])
+    print(f"curriculum restored: starts {[c['back'] for c in curricula]} steps before the demos' ends")
+
+
 def vec_normalize(venv):
     v = venv
     while v is not None:
@@ -384,10 +391,7 @@ def train(run: Run, build_model: Callable, *, normalize: bool = True, after_buil
         if run.off_policy and (run.ckpt / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(run.ckpt / "replay_buffer.pkl")
         if (run.ckpt / "curriculum.json").is_file():
-            curricula = json.loads((run.ckpt / "curriculum.json").read_text())
-            for i, state in enumerate(curricula):
-                venv.env_method("load_curriculum_state", state, indices=[i])
-            print(f"curriculum restored: starts {[c['back'] for c in curricula]} steps before the demos' ends")
+            restore_curricula(venv, json.loads((run.ckpt / "curriculum.json").read_text()))
         print(f"resumed {run.out} at epoch {run.progress.epoch}, {model.num_timesteps} env steps")
     elif src is not None:
         model = run.algo.load(src / "final_model.zip", venv, cfg)
@@ -396,6 +400,9 @@ def train(run: Run, build_model: Callable, *, normalize: bool = True, after_buil
             # the replay buffer was not kept with the finished run: fill a new one before the updates go on.
             # From learning_starts, not the saved value: a continued run's model holds its own shifted one.
             model.learning_starts = model.num_timesteps + (learning_starts or 0)
+        curricula = json.loads((src / "summary.json").read_text()).get("curriculum")
+        if curricula is not None:
+            restore_curricula(venv, curricula)
         print(f"continuing {src} at epoch {run.progress.epoch}, {model.num_timesteps} env steps, in {run.out}")
     else:
         model = build_model(venv)

@@ -316,6 +316,11 @@ def test_resume_after_kill(tmp_path, capsys, request, algo, total, kill_epoch, s
     if settings.get("demo_curriculum"):
         # every training episode's outcome is there, those before the kill included (no window of 20 closed)
         assert summary["curriculum"][0]["back"] == 5 and len(summary["curriculum"][0]["outcomes"]) == total // 100
+        # and a finished run continued to more steps carries its curriculum on too
+        train(config, tmp_path / "longer", f"total_steps={total + 100}", extra=["--continue-from", out])
+        assert "curriculum restored: starts [5]" in capsys.readouterr().out
+        longer = json.loads((tmp_path / "longer" / "summary.json").read_text())
+        assert len(longer["curriculum"][0]["outcomes"]) == total // 100 + 1
     assert summary["wall_time_s"] >= at_kill["wall_time_s"]
     # the resumed part's TensorBoard log is in the moved folder, and nothing was written to the old one
     assert {p.name for p in (out / "tb").rglob("events.out.tfevents*")} - tb_before
