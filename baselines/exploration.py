@@ -8,8 +8,8 @@ Where even the noisy expert fails, the noisy learner cannot succeed from demo st
     python -m baselines.exploration --env-id RlmanPickPlaceRailObstacles-v1 --settings 0,0.2 --noise-on arm
 
 Each setting is `random_eps,noise`; --noise-on arm / jaw puts the Gaussian noise on the arm's
-dimensions or on the jaw's (the last) only. The expert acts in its own control mode (the task's default,
-or pd_ee_delta_pose for the kidney, whose expert turns the tool).
+dimensions or on the jaw's (the last) only. The expert acts in the task's default control mode,
+the one the baselines train in (pd_ee_delta_pose for the kidney, pd_ee_delta_pos for the others).
 """
 from __future__ import annotations
 
@@ -26,7 +26,6 @@ from rlman_ms.experts import make_expert
 
 DEFAULT_SETTINGS = ((0.3, 0.2), (0.0, 0.2), (0.1, 0.1), (0.0, 0.1))
 """(random_eps, noise): HER's defaults first, then less of each."""
-EXPERT_CONTROL_MODE = {"RlmanRetrieveRailKidney-v1": "pd_ee_delta_pose"}
 NOISE_ON = ("all", "arm", "jaw")
 
 
@@ -39,7 +38,7 @@ def noisy_expert_success(env_id: str, random_eps: float, noise: float, episodes:
         raise ValueError(f"random_eps must lie in [0, 1] and noise be >= 0, got {random_eps}, {noise}")
     if noise_on not in NOISE_ON:
         raise ValueError(f"noise_on must be one of {NOISE_ON}, got {noise_on!r}")
-    env = gym.make(env_id, obs_mode="state", render_backend="none", control_mode=EXPERT_CONTROL_MODE.get(env_id))
+    env = gym.make(env_id, obs_mode="state", render_backend="none")
     expert = make_expert(env_id)
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)

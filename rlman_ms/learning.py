@@ -234,12 +234,14 @@ class DemoStateResets(gym.Wrapper):
         self.lengths = np.array([_state_len(st) for st in self.states])
         self.prob = float(prob)
         self.rng = np.random.default_rng(seed)
+        self.from_demo = False  # this episode started from a demo state
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             self.rng = np.random.default_rng([int(seed), 7919])
-        if self.prob > 0 and self.rng.random() < self.prob:
+        self.from_demo = self.prob > 0 and self.rng.random() < self.prob
+        if self.from_demo:
             obs, info = self.start_from(*self.pick_start())
         return obs, info
 
@@ -300,12 +302,10 @@ class ReverseCurriculumResets(DemoStateResets):
         return i, min(t, last - 1)
 
     def reset(self, *, seed=None, options=None):
-        obs, info = self.env.reset(seed=seed, options=options)
-        if seed is not None:
-            self.rng = np.random.default_rng([int(seed), 7919])
-        self.horizon, self.reached = None, False
-        if self.prob > 0 and self.rng.random() < self.prob:
-            obs, info = self.start_from(*self.pick_start())
+        obs, info = super().reset(seed=seed, options=options)
+        self.reached = False
+        self.horizon = None
+        if self.from_demo:
             self.horizon = self.back + self.hold if self.limit is None else min(self.back + self.hold, self.limit)
         return obs, info
 

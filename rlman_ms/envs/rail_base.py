@@ -67,7 +67,6 @@ def _capped(v: torch.Tensor, limit: float) -> torch.Tensor:
     return v * (limit / torch.linalg.norm(v, dim=-1, keepdim=True).clamp_min(limit))
 
 
-
 def rail_off_table(rail_pos: torch.Tensor) -> torch.Tensor:
     """(B,) the rail (its base's centre, (B, 3)) fell off the table, out of the scene."""
     return rail_pos[:, 2] < geo.TABLE_TOP_Z - 0.02
