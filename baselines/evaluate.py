@@ -3,8 +3,11 @@ with a video of the first few episodes.
 
     python -m baselines.evaluate runs/RlmanReachRail-v1/ddpg_her/default-full/seed0 --episodes 50 --video 3
     python -m baselines.evaluate RUN --randomization E6 --volume test
+    python -m baselines.evaluate RUN --episodes 100 --video 0 --failure-videos 5
 
-Writes <out>/eval.json (summary), <out>/episodes.csv and <out>/video_<seed>.mp4.
+Writes <out>/eval.json (summary), <out>/episodes.csv and <out>/video_<seed>.mp4; with
+--failure-videos, also the first failed episodes' videos and, beside each, <out>/strip_<seed>.png:
+STRIP_FRAMES frames spread over the episode in one image, to see at a glance how it fails.
 """
 from __future__ import annotations
 
@@ -22,15 +25,21 @@ from rlman_ms.randomization import from_text
 from rlman_ms.utils.files import atomic_write_json
 from rlman_ms.utils.render import renderer_held
 
+STRIP_FRAMES = 6
+STRIP_HEIGHT = 256  # px of each strip frame (the render is scaled down to it)
 
-def record_video(predict, run, path: Path, seed: int):
+
+def record_video(predict, run, path: Path, seed: int, strip: Path | None = None):
+    """An mp4 of the test episode of this seed, ended as evaluate() ends it (at the step limit or
+    the first fail); with strip, also a PNG of STRIP_FRAMES of its frames side by side (first to
+    last), each labelled with its step. Returns whether the episode ended in success."""
     env = run.make_one(run.cfg.eval_volume, render_mode="rgb_array")
     obs, _ = env.reset(seed=seed)
     frames = []
     while True:
         frames.append(np.asarray(env.unwrapped.render().cpu().numpy()[0], dtype=np.uint8))
         obs, _, term, trunc, info = env.step(predict(obs))
-        if term or trunc:
+        if term or trunc or bool(info.get("fail", False)):
             frames.append(np.asarray(env.unwrapped.render().cpu().numpy()[0], dtype=np.uint8))
             break
     env.close()
@@ -39,7 +48,16 @@ def record_video(predict, run, path: Path, seed: int):
     for f in frames:
         writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
     writer.release()
-    return bool(info["success"])
+    if strip is not None:
+        steps = np.linspace(0, len(frames) - 1, STRIP_FRAMES).round().astype(int)
+        tiles = []
+        for step in steps:
+            tile = cv2.cvtColor(frames[step], cv2.COLOR_RGB2BGR)
+            tile = cv2.resize(tile, (round(w * STRIP_HEIGHT / h), STRIP_HEIGHT), interpolation=cv2.INTER_AREA)
+            cv2.putText(tile, f"step {step}", (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
+            tiles.append(tile)
+        cv2.imwrite(str(strip), np.concatenate(tiles, axis=1))
+    return bool(info["success"]) and not bool(info.get("fail", False))
 
 
 def main(argv=None):
@@ -52,6 +70,7 @@ def main(argv=None):
     p.add_argument("--grasp-mode", default=None, choices=["attach", "physical"])
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--video", type=int, default=2, help="episodes to record as mp4")
+    p.add_argument("--failure-videos", type=int, default=0, help="the first N failed test episodes to record (mp4 + strip PNG)")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE * 3, help="first test seed")
     p.add_argument("--out", default=None, help="default: <run>/eval")
     a = p.parse_args(argv)
@@ -93,6 +112,13 @@ def evaluate_run(a) -> dict:
         record_video(predict, run, path, a.seed + i)
         videos.append(str(path))
     summary["videos"] = videos
+    failed = [r["seed"] for r in rows if not r["success_at_end"]][:a.failure_videos]
+    summary["failure_videos"] = []
+    for seed in failed:
+        path = out / f"video_{seed}.mp4"
+        if record_video(predict, run, path, seed, strip=out / f"strip_{seed}.png"):
+            raise RunError(f"test episode {seed} failed in the evaluation but succeeded when recorded: the run is not deterministic")
+        summary["failure_videos"].append(str(path))
     atomic_write_json(out / "eval.json", summary, default=str)
     print(json.dumps(summary, indent=2, default=str))
     return summary

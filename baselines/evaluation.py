@@ -16,11 +16,23 @@ def _goal_points(env):
     return u.achieved_goal()[0].cpu().numpy(), u.desired_goal()[0].cpu().numpy()
 
 
+def _scalars(info: dict) -> dict:
+    """The task's scalar info values (distances, flags such as is_grasped), as plain numbers."""
+    out = {}
+    for key, value in info.items():
+        if key in ("success", "is_success", "fail", "elapsed_steps") or np.ndim(value) != 0:
+            continue
+        if isinstance(value, (bool, int, float, np.bool_, np.number)):
+            out[key] = bool(value) if isinstance(value, (bool, np.bool_)) else round(float(value), 6)
+    return out
+
+
 def evaluate(predict: Callable, make: Callable, episodes: int, seed_base: int = EVAL_SEED_BASE) -> list[dict]:
     """Run `episodes` test episodes (seeds seed_base + i) with predict(obs) -> action; make()
     builds the env. An episode runs to the step limit (success must hold at the end) unless it
     fails first: a fail (a collision, the rail off the table) ends it, unsuccessful, as the
-    tasks' termination defines it. One dict per episode."""
+    tasks' termination defines it. One dict per episode, with the task's scalar info values at
+    its last step as end_<key> (how a failed episode ended: is_grasped, tool_to_site_dist...)."""
     env = make()
     rows = []
     try:
@@ -40,7 +52,8 @@ def evaluate(predict: Callable, make: Callable, episodes: int, seed_base: int = 
             a1, d1 = _goal_points(env)
             rows.append(dict(seed=seed_base + i, success_at_end=bool(info["success"]) and not fail_once, success_once=success_once,
                              fail_once=fail_once, fail_at_end=bool(info.get("fail", False)), ret=ret, steps=steps,
-                             initial_distance=float(np.linalg.norm(d0 - a0)), final_distance=float(np.linalg.norm(d1 - a1))))
+                             initial_distance=float(np.linalg.norm(d0 - a0)), final_distance=float(np.linalg.norm(d1 - a1)),
+                             **{f"end_{k}": v for k, v in _scalars(info).items()}))
     finally:
         env.close()
     return rows

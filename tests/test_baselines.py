@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -380,6 +381,7 @@ def test_sweep_stages_ray_evaluate_and_report(tmp_path):
     """A grid of two configs, the second a stage that continues the first: locally with two jobs
     (the first waits for nothing), then on a local Ray instance; evaluate and the report read it."""
     from baselines import report, sweep
+    from baselines.evaluate import STRIP_FRAMES, STRIP_HEIGHT
     from baselines.evaluate import main as evaluate
 
     base = write_config(tmp_path, "a.yaml", algo="ddpg_her", env_id="RlmanReachTarget-v1", label="a", seeds=[0, 1],
@@ -399,11 +401,21 @@ def test_sweep_stages_ray_evaluate_and_report(tmp_path):
     assert "2 runs to do" in ray.stdout and "2 finished already" in ray.stdout
     again = sweep.main(grid)
     assert again == [] or not any(r for r in again)
-    evaluate([str(b0), "--episodes", "2", "--video", "1", "--volume", "test", "--out", str(tmp_path / "ev")])
+    evaluate([str(b0), "--episodes", "2", "--video", "1", "--failure-videos", "2", "--volume", "test", "--out", str(tmp_path / "ev")])
     ev = json.loads((tmp_path / "ev" / "eval.json").read_text())
-    assert ev["volume"] == "test" and ev["eval_episodes"] == 2 and len(read_csv(tmp_path / "ev" / "episodes.csv")) == 2
+    episodes = read_csv(tmp_path / "ev" / "episodes.csv")
+    assert ev["volume"] == "test" and ev["eval_episodes"] == 2 and len(episodes) == 2
+    # how each episode ended: the task's scalar info at the last step, the final distance among them
+    assert all(abs(float(r["end_tool_to_goal_dist"]) - float(r["final_distance"])) < 1e-4 for r in episodes)
     video = Path(ev["videos"][0])
     assert video.is_file() and video.stat().st_size > 10_000
+    # the failure videos are the failed episodes' (a 300-step policy fails its test episodes), each with its strip
+    failed = [int(r["seed"]) for r in episodes if r["success_at_end"] == "False"]
+    assert failed, "expected the 300-step policy to fail a test episode"
+    assert [Path(v).name for v in ev["failure_videos"]] == [f"video_{s}.mp4" for s in failed]
+    for s in failed:
+        strip = cv2.imread(str(tmp_path / "ev" / f"strip_{s}.png"))
+        assert strip is not None and strip.shape[0] == STRIP_HEIGHT and strip.shape[1] > STRIP_FRAMES * STRIP_HEIGHT / 2
 
 
 def test_sweep_generates_demos_matched_to_the_preset_and_training_volume(tmp_path):

@@ -1,0 +1,7 @@
+description: SAC on the state vector, normalised dense reward, at the task's budget
+algo: sac
+env_id: RlmanReachTarget-v1
+label: sac
+seeds: [0, 1, 2, 3]
+total_steps: 30000
+reward_mode: normalized_dense
