@@ -59,7 +59,12 @@ class KeypointFeatures(BaseFeaturesExtractor):
     directly: SB3's NatureCNN, whose stride-4 first layer and dense head must learn positions from
     a 2-3 pixel target, stayed at chance where this one learned the offset (results/REPORT.md)."""
 
-    def __init__(self, observation_space: gym.spaces.Box, keypoints: int = 16, aux_dim: int = 0):
+    def __init__(self, observation_space: gym.spaces.Box, keypoints: int = 16, aux_dim: int = 0, map_stride: int = 1):
+        """map_stride: the second convolution's stride. 1 gives feature maps at half the frame's
+        resolution (32 x 32 from 64 x 64), 2 at a quarter (16 x 16), for about a quarter of the
+        compute per frame (docs/benchmarks.md, "Where an image DQN step's time goes")."""
+        if map_stride not in (1, 2):
+            raise ValueError(f"map_stride must be 1 or 2, got {map_stride!r}")
         views = int(observation_space.shape[0])  # channels first: SB3 transposes image spaces
         super().__init__(observation_space, features_dim=views * 2 * keypoints)
         self.views, self.keypoints = views, int(keypoints)
@@ -68,7 +73,7 @@ class KeypointFeatures(BaseFeaturesExtractor):
         self.aux_head = nn.Linear(self.features_dim, aux_dim) if aux_dim else None
         self.conv = nn.Sequential(
             nn.Conv2d(1, 16, 5, stride=2, padding=2), nn.ReLU(),
-            nn.Conv2d(16, 32, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(16, 32, 3, stride=map_stride, padding=1), nn.ReLU(),
             nn.Conv2d(32, self.keypoints, 3, padding=1),
         )
         self.log_temperature = nn.Parameter(torch.zeros(1))  # a learned sharpness of the softmax
@@ -88,6 +93,56 @@ class KeypointFeatures(BaseFeaturesExtractor):
         return torch.cat([kx, ky], dim=1).reshape(batch, views * 2 * self.keypoints)
 
 
-def image_policy_kwargs(cnn: str) -> dict:
-    """policy_kwargs for an image encoder: "nature" (SB3's NatureCNN, its default) or "keypoints"."""
-    return dict(features_extractor_class=KeypointFeatures) if cnn == "keypoints" else {}
+def image_policy_kwargs(cnn: str, **keypoint_kwargs) -> dict:
+    """policy_kwargs for an image encoder: "nature" (SB3's NatureCNN, its default) or "keypoints"
+    (KeypointFeatures, with keypoint_kwargs such as map_stride)."""
+    if cnn != "keypoints":
+        return {}
+    return dict(features_extractor_class=KeypointFeatures, features_extractor_kwargs=dict(keypoint_kwargs))
+
+
+def time_keypoint_updates(batch: int = 64, views: int = 2, size: int = 64, repeats: int = 10, threads: int = 1) -> list[dict]:
+    """ms per DQN-update equivalent of KeypointFeatures (forward and backward of a batch, and a
+    no-grad forward of another for the target network) and per single-frame forward, for each
+    map_stride: the encoder's share of an image DQN step (docs/benchmarks.md)."""
+    space = gym.spaces.Box(0, 255, (views, size, size), dtype=np.uint8)
+    frames = torch.rand(batch, views, size, size)
+    threads_before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        return [_time_encoder(KeypointFeatures(space, aux_dim=9, map_stride=stride), stride, frames, repeats) for stride in (1, 2)]
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _time_encoder(encoder: KeypointFeatures, stride: int, frames: torch.Tensor, repeats: int) -> dict:
+    import time
+
+    encoder(frames).sum().backward()  # warm-up
+    start = time.perf_counter()
+    for _ in range(repeats):
+        encoder(frames).sum().backward()
+        with torch.no_grad():
+            encoder(frames)
+    update_ms = (time.perf_counter() - start) / repeats * 1000
+    with torch.no_grad():
+        start = time.perf_counter()
+        for _ in range(5 * repeats):
+            encoder(frames[:1])
+        frame_ms = (time.perf_counter() - start) / (5 * repeats) * 1000
+    return dict(map_stride=stride, maps=tuple(encoder.last_log_weights.shape[-2:]), update_ms=round(update_ms, 1),
+                frame_ms=round(frame_ms, 2))
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m baselines.features",
+                                     description="time KeypointFeatures per DQN update and per frame, at each map_stride")
+    parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    for row in time_keypoint_updates(args.batch, repeats=args.repeats, threads=args.threads):
+        print(f"map_stride {row['map_stride']} ({row['maps'][0]} x {row['maps'][1]} maps): {row['update_ms']} ms per update "
+              f"(batch {args.batch}: forward + backward + target forward), {row['frame_ms']} ms per frame")

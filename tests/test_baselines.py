@@ -107,7 +107,7 @@ def test_a_committed_config_runs_its_pipeline_end_to_end(algo, tmp_path):
 def test_image_dqn_keeps_its_encoder_views_and_aux_parts(tmp_path):
     out = tmp_path / "dqn"
     config = write_config(tmp_path, algo="dqn_image", env_id="RlmanReachTarget-v1", obs_mode="image", reward_mode="dense",
-                          views="two_views", reward_shaping="progress", cnn="keypoints", net_arch=[32], batch_size=16,
+                          views="two_views", reward_shaping="progress", cnn="keypoints", keypoint_stride=2, net_arch=[32], batch_size=16,
                           learning_starts=50, expert_episodes=2, demo_pretrain_steps=10, aux_weight=10,
                           aux_parts=["offset", "tool", "goal", "pixels"], aux_pixel_weight=0.5, aux_pretrain_frames=12,
                           aux_pretrain_steps=150, aux_pretrain_loss=1e6, aux_pretrain_expert=0.5)
@@ -119,8 +119,11 @@ def test_image_dqn_keeps_its_encoder_views_and_aux_parts(tmp_path):
     assert all(float(r["return"]) <= 0 for r in rows)  # the env's dense reward, not the shaped training reward
     cfg, model, _ = load_run(out)
     assert cfg.views == "two_views" and model.observation_space.shape == (2, 64, 64)  # two channels, SB3's C x H x W
-    assert type(model.q_net.features_extractor).__name__ == "KeypointFeatures"
-    assert model.q_net.features_extractor.aux_head.out_features == 9 and model.aux_weight == 10  # 3 regressed parts
+    encoder = model.q_net.features_extractor
+    assert type(encoder).__name__ == "KeypointFeatures"
+    encoder(torch.zeros(1, 2, 64, 64))
+    assert encoder.last_log_weights.shape[-2:] == (16, 16)  # keypoint_stride 2: maps at a quarter of the frame
+    assert encoder.aux_head.out_features == 9 and model.aux_weight == 10  # 3 regressed parts
     assert (model.aux_pixel_dims, model.aux_pixel_weight) == (8, 0.5)  # 2 views x (target, tool) x (column, row)
     assert model.replay_buffer.aux.shape[-1] == 9 + 8
 

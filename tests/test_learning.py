@@ -326,3 +326,17 @@ def test_keypoint_features_give_where_each_view_is_brightest():
     assert torch.allclose(ky[0], torch.full((4,), to_unit(16)), atol=1e-3)
     assert torch.allclose(kx[1], torch.full((4,), to_unit(5)), atol=1e-3)
     assert torch.allclose(ky[1], torch.full((4,), to_unit(60)), atol=1e-3)
+
+    # map_stride 2: 16 x 16 maps, the same features; nothing but 1 and 2
+    coarse = KeypointFeatures(space, keypoints=4, map_stride=2)
+    assert coarse(torch.rand(3, 2, 64, 64)).shape == (3, 16) and coarse.last_log_weights.shape == (3, 2, 4, 16, 16)
+    with pytest.raises(ValueError, match="map_stride"):
+        KeypointFeatures(space, map_stride=4)
+
+
+def test_keypoint_encoder_timing_covers_both_map_sizes():
+    from baselines.features import time_keypoint_updates
+
+    rows = time_keypoint_updates(batch=4, repeats=1)
+    assert [(r["map_stride"], r["maps"]) for r in rows] == [(1, (32, 32)), (2, (16, 16))]
+    assert all(r["update_ms"] > 0 and r["frame_ms"] > 0 for r in rows)

@@ -50,6 +50,8 @@ PARAMS = {
     "target_update_interval": Param(1000, INT, "env steps between target network syncs", check=positive),
     "net_arch": Param(None, LIST + NONE, "Q-head layers after the CNN (default SB3's)"),
     "cnn": Param("nature", STR, "image encoder: SB3's NatureCNN or baselines.features.KeypointFeatures", choices=("nature", "keypoints")),
+    "keypoint_stride": Param(1, INT, "cnn keypoints: stride of the second convolution (1: 32 x 32 maps; 2: 16 x 16, a quarter of the compute)",
+                             choices=(1, 2)),
     "expert_episodes": Param(0, INT, "scripted-expert episodes in a demo buffer (DQfD TD + margin loss; 0: plain DQN)", check=non_negative),
     "demo_batch_size": Param(64, INT, "demo transitions per update", check=positive),
     "margin": Param(0.8, FLOAT, "large-margin loss: the expert's action leads by this", check=non_negative),
@@ -78,6 +80,7 @@ def check(cfg) -> list[str]:
         (bool(cfg.demos), "demos: dqn_image takes its demonstrations from the scripted expert (expert_episodes)"),
         (cfg.demo_pretrain_steps and not cfg.expert_episodes, "demo_pretrain_steps: needs expert_episodes"),
         (cfg.aux_weight and cfg.cnn != "keypoints", "aux_weight: reads out KeypointFeatures' aux head, needs cnn keypoints"),
+        (cfg.keypoint_stride != 1 and cfg.cnn != "keypoints", "keypoint_stride: a setting of cnn keypoints"),
         ((cfg.aux_pretrain_frames > 0) != (cfg.aux_pretrain_steps > 0), "aux_pretrain_frames and aux_pretrain_steps go together"),
         ((cfg.aux_pretrain_loss or cfg.aux_pretrain_expert) and not cfg.aux_pretrain_steps,
          "aux_pretrain_loss and aux_pretrain_expert set the aux pretraining: they need aux_pretrain_steps"),
@@ -355,12 +358,13 @@ def train(run) -> dict:
         return 4 * views if "pixels" in cfg.aux_parts else 0
 
     def build(venv):
-        policy_kwargs = image_policy_kwargs(cfg.cnn) | ({} if cfg.net_arch is None else dict(net_arch=list(cfg.net_arch)))
+        keypoint_kwargs = dict(map_stride=cfg.keypoint_stride) if cfg.cnn == "keypoints" else {}
         buffer = {}
         if cfg.aux_weight:
             head_dim = 3 * len([part for part in cfg.aux_parts if part in REGRESSED_PARTS])
-            policy_kwargs["features_extractor_kwargs"] = dict(aux_dim=head_dim)
+            keypoint_kwargs["aux_dim"] = head_dim
             buffer = dict(replay_buffer_class=AuxReplayBuffer, replay_buffer_kwargs=dict(aux_dim=head_dim + pixel_dims(venv)))
+        policy_kwargs = image_policy_kwargs(cfg.cnn, **keypoint_kwargs) | ({} if cfg.net_arch is None else dict(net_arch=list(cfg.net_arch)))
         return DQNDemo("CnnPolicy", venv, policy_kwargs=policy_kwargs, **buffer, learning_rate=cfg.lr, buffer_size=cfg.buffer_size,
                        batch_size=cfg.batch_size, learning_starts=cfg.learning_starts, gamma=cfg.gamma, train_freq=4,
                        gradient_steps=cfg.gradient_steps, target_update_interval=cfg.target_update_interval,
