@@ -2,7 +2,7 @@ description: DDPG + HER with the 50 shipped demos (demo buffer, Q-filtered BC) a
 algo: ddpg_her
 env_id: RlmanPickRail-v1
 label: ddpg_her_demos+reset25
-seeds: [0, 1, 2]
+seeds: [0, 1, 2, 3]
 total_steps: 40000
 demos: demos/RlmanPickRail-v1/scripted/trajectory.h5
 demo_reset_prob: 0.25
