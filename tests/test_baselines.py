@@ -72,9 +72,10 @@ def check_outputs(out: Path, total_steps: int, episode_steps: int = 100, num_env
 
 
 # ------------------------------------------------------------------ every committed config runs
-SHORT = {  # the committed config of each algorithm, shortened: (config, total steps, extra settings)
+SHORT = {  # a committed config of each algorithm and observation kind, shortened: (config, total steps, extra settings)
     "ppo": ("RlmanReachRail-v1/ppo.yaml", 400, ["n_steps=100", "batch_size=100"]),
     "sac": ("RlmanReachRail-v1/sac_her.yaml", 300, ["learning_starts=100"]),
+    "sac_state": ("RlmanPickPlaceRailObstacles-v1/sac.yaml", 300, ["learning_starts=100"]),
     "ddpg_her": ("RlmanPickRail-v1/ddpg_her_demos.yaml", 300, ["learning_starts=100"]),
     "dagger": ("RlmanPickPlaceRailObstacles-v1/dagger.yaml", 200, ["learning_starts=100"]),
     "dqn_image": ("RlmanReachTarget-v1/dqn_image_20k.yaml", 200,
@@ -82,16 +83,16 @@ SHORT = {  # the committed config of each algorithm, shortened: (config, total s
 }
 
 
-@pytest.mark.parametrize("algo", list(SHORT))
-def test_a_committed_config_runs_its_pipeline_end_to_end(algo, tmp_path):
+@pytest.mark.parametrize("name", list(SHORT))
+def test_a_committed_config_runs_its_pipeline_end_to_end(name, tmp_path):
     """The config of a published row, with total_steps shortened: the run trains, tests, writes
     what the report reads and loads back."""
-    config, steps, extra = SHORT[algo]
-    out = tmp_path / algo
+    config, steps, extra = SHORT[name]
+    out = tmp_path / name
     summary = train(CONFIGS / config, out, f"total_steps={steps}", *extra)
     cfg = cfgmod.load(CONFIGS / config)
     rows, summary = check_outputs(out, steps, num_envs=cfg.num_envs)
-    assert summary["label"] == cfg.label and summary["algo"] == algo and summary["config_file"] == f"baselines/configs/{config}"
+    assert summary["label"] == cfg.label and summary["algo"] == cfg.algo and summary["config_file"] == f"baselines/configs/{config}"
     saved = yaml.safe_load((out / "config.yaml").read_text())
     assert saved["total_steps"] == steps and saved["seed"] == cfg.seeds[0]
     if cfg.demos:
