@@ -232,6 +232,18 @@ def write(cfg: SimpleNamespace, path) -> None:
     atomic_write_text(path, yaml.safe_dump(to_record(cfg), sort_keys=False))
 
 
+def read_saved(path) -> dict:
+    """A run folder's config.yaml, with the keys added to the schema since the run was recorded
+    at their defaults: a key is only ever added with a default that keeps the earlier behaviour,
+    so an earlier run ran with it. Keys the schema does not know are kept as they are."""
+    saved = yaml.safe_load(Path(path).read_text()) or {}
+    try:
+        keys = schema(saved.get("algo"))
+    except (KeyError, ValueError):
+        return saved  # an unknown algorithm: the caller's error, not this one's
+    return {**{k: param.default for k, param in keys.items()}, **saved}
+
+
 def differ(cfg: SimpleNamespace, saved: dict) -> str:
     """The settings of cfg that differ from a run folder's saved ones (FREE_KEYS left out), as
     'key (saved, here new)' text; empty if none."""

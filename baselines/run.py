@@ -27,7 +27,6 @@ from typing import Callable, Optional
 import gymnasium as gym
 import numpy as np
 import torch
-import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from tqdm import tqdm
@@ -143,7 +142,7 @@ class Run:
     def check_same_settings(self, folder: Path, advice: str):
         saved = folder / "config.yaml"
         if saved.is_file():
-            text = cfgmod.differ(self.cfg, yaml.safe_load(saved.read_text()))
+            text = cfgmod.differ(self.cfg, cfgmod.read_saved(saved))
             if text:
                 raise RunError(f"{folder} was trained with other settings; {advice}: {text}")
 
@@ -425,8 +424,7 @@ def load_run(run_dir) -> tuple:
     run_dir = Path(run_dir)
     if not (run_dir / "config.yaml").is_file():
         raise RunError(f"{run_dir} is not a run folder (no config.yaml)")
-    saved = yaml.safe_load((run_dir / "config.yaml").read_text())
-    cfg = SimpleNamespace(**saved)
+    cfg = SimpleNamespace(**cfgmod.read_saved(run_dir / "config.yaml"))
     for model_path, norm_path in ((run_dir / "final_model.zip", run_dir / "final_vecnormalize.pkl"),
                                   (run_dir / "checkpoint" / "model.zip", run_dir / "checkpoint" / "vecnormalize.pkl")):
         if model_path.is_file():

@@ -1,5 +1,6 @@
 """Wrappers of single experiments (not part of the task interface): the image DQN's discrete tool
-steps, its shaped reward and the training-time simulator quantities its auxiliary loss reads."""
+steps, its shaped reward and the training-time simulator quantities its auxiliary loss reads;
+the jaw switch of DDPG+HER's binary_jaw."""
 from __future__ import annotations
 
 import gymnasium as gym
@@ -50,6 +51,26 @@ class DiscreteStepActions(gym.ActionWrapper):
         if not 0 <= index < len(self.steps):
             raise ValueError(f"discrete action {index} out of range 0..{len(self.steps) - 1}")
         return np.concatenate([self.steps[index], [1.0]]).astype(np.float32)
+
+
+class BinaryJawActions(gym.ActionWrapper):
+    """The jaw command as a switch: the policy's jaw action (the gripper's part of the action)
+    closes the jaws fully below 0 and opens them fully from 0 up; the arm's part passes as it is.
+    A deterministic actor trained on demos whose jaw commands are all -1 or +1 can settle on an
+    average between them at the grasp site (-0.35 holds the jaws a third open, short of a grasp:
+    docs/learning.md); the switch turns any closing command into a full close."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        mapping = getattr(env.unwrapped.agent.controller, "action_mapping", {})
+        if "gripper" not in mapping:
+            raise ValueError(f"BinaryJawActions needs a controller with a gripper part; {env.unwrapped.control_mode} has {sorted(mapping)}")
+        self.jaw = mapping["gripper"][0]
+
+    def action(self, action):
+        action = np.array(action, dtype=np.float32, copy=True)
+        action[..., self.jaw] = np.where(action[..., self.jaw] < 0, -1.0, 1.0)
+        return action
 
 
 def discrete_expert_action(env) -> int:

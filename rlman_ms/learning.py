@@ -34,7 +34,7 @@ from mani_skill.utils.common import flatten_state_dict
 import rlman_ms  # noqa: F401  (registers the envs)
 from rlman_ms.demos import index_state, load_trajectories
 from rlman_ms.utils.quat import angle_between_deg
-from rlman_ms.wrappers import EndoscopeGreyWrapper
+from rlman_ms.wrappers import EndoscopeGreyWrapper, below_action_wrappers
 
 KINDS = ("state", "goal", "image")
 
@@ -215,13 +215,15 @@ class DemoStateResets(gym.Wrapper):
     probability `prob`, the episode starts from the state of a random step of a random demo
     (the whole env state: robot, rail, goal and grasp), so long tasks are explored from their
     later stages too. The demo's control mode does not matter (states only). Wraps a
-    GoalEnvWrapper or a state FlatEnv; never use it for evaluation."""
+    GoalEnvWrapper or a state FlatEnv, directly or through action wrappers (which leave the
+    observations alone); never use it for evaluation."""
 
     def __init__(self, env: gym.Env, path, prob: float, seed: Optional[int] = None):
         super().__init__(env)
         if not 0.0 <= prob <= 1.0:
             raise ValueError(f"demo reset probability must lie in [0, 1], got {prob}")
-        if not isinstance(env, (GoalEnvWrapper, FlatEnv)) or env.unwrapped.obs_mode not in ("state", "state_dict"):
+        self.observed = below_action_wrappers(env)  # the wrapper whose observations the episodes see
+        if not isinstance(self.observed, (GoalEnvWrapper, FlatEnv)) or env.unwrapped.obs_mode not in ("state", "state_dict"):
             raise TypeError("DemoStateResets wraps a state or goal env from rlman_ms.learning.make_env")
         u = env.unwrapped
         traj = load_trajectories(path, env_id=u.spec.id if u.spec else None)
@@ -254,8 +256,8 @@ class DemoStateResets(gym.Wrapper):
         """Set the env to step t of demo i; (observation, info) as reset returns them."""
         u = self.env.unwrapped
         u.set_state_dict(index_state(self.states[i], t))
-        if isinstance(self.env, GoalEnvWrapper):
-            obs = self.env.observation_from_env()
+        if isinstance(self.observed, GoalEnvWrapper):
+            obs = self.observed.observation_from_env()
         else:
             obs = _scalar(u.get_obs(u.get_info()))
         return obs, _unbatch_info(u.get_info())

@@ -9,6 +9,14 @@ import numpy as np
 import torch
 
 
+def below_action_wrappers(env: gym.Env) -> gym.Env:
+    """The first wrapper under env's action wrappers (env itself if it is none): the one whose
+    observations and goal methods an action wrapper on top passes through unchanged."""
+    while isinstance(env, gym.ActionWrapper):
+        env = env.env
+    return env
+
+
 class EndoscopeGreyWrapper(gym.ObservationWrapper):
     """The paper's image state: the endoscope's RGB frame as a 64 x 64 grey image (OpenCV).
 

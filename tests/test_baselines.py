@@ -77,6 +77,7 @@ SHORT = {  # a committed config of each algorithm and observation kind, shortene
     "sac": ("RlmanReachRail-v1/sac_her.yaml", 300, ["learning_starts=100"]),
     "sac_state": ("RlmanPickPlaceRailObstacles-v1/sac.yaml", 300, ["learning_starts=100"]),
     "ddpg_her": ("RlmanPickRail-v1/ddpg_her_demos.yaml", 300, ["learning_starts=100"]),
+    "ddpg_her_binary_jaw": ("RlmanPickPlaceRail-v1/ddpg_her_demos_lownoise_binaryjaw.yaml", 300, ["learning_starts=100"]),
     "dagger": ("RlmanPickPlaceRailObstacles-v1/dagger.yaml", 200, ["learning_starts=100"]),
     "dqn_image": ("RlmanReachTarget-v1/dqn_image_20k.yaml", 200,
                   ["learning_starts=50", "batch_size=16", "net_arch=[32]", "aux_pretrain_frames=12", "aux_pretrain_steps=20"]),
@@ -100,6 +101,11 @@ def test_a_committed_config_runs_its_pipeline_end_to_end(name, tmp_path):
         assert (out / "demos" / "trajectory.state.pd_ee_delta_pos.physx_cpu.h5").is_file()  # converted with the replay tool
     loaded, model, norm = load_run(out)
     assert model.num_timesteps == steps and loaded.label == cfg.label
+    if getattr(cfg, "binary_jaw", False):  # the switch sits in the run's every env, training's and tests'
+        from baselines.run import Run
+        from baselines.wrappers import BinaryJawActions, find_wrapper
+
+        find_wrapper(Run(loaded, out=out).make_one(), BinaryJawActions)
     # a run without extras writes exactly the summary keys take_over leaves out of the extras
     extras = set(summary) - SUMMARY_FIELDS
     assert extras <= {"aux_pretrain_frames", "aux_pretrain_updates"}, extras
@@ -619,6 +625,42 @@ def test_discrete_reach_expert_ends_on_the_target():
             _, _, _, _, info = env.step(discrete_expert_action(env))
         assert info["success"] and info["tool_to_goal_dist"] < 0.003, seed
     env.close()
+
+
+def test_binary_jaw_turns_a_partial_jaw_command_into_a_full_close():
+    """A jaw command of -0.35 (what a failed PickPlaceRail policy held at the grasp site) leaves
+    the jaws a third open; through BinaryJawActions it closes them, and any command from 0 up
+    opens them fully. The arm's part of the action passes unchanged."""
+    from baselines.wrappers import BinaryJawActions
+    from rlman_ms.learning import make_env
+
+    def jaw_after(env, command):
+        env.reset(seed=0)
+        for _ in range(15):
+            _, _, _, _, info = env.step(np.array([0.0, 0.0, 0.0, command], dtype=np.float32))
+        return float(info["jaw_opening"])
+
+    plain = make_env("RlmanPickRail-v1", "state")
+    switched = BinaryJawActions(make_env("RlmanPickRail-v1", "state"))
+    assert 0.2 < jaw_after(plain, -0.35) < 0.45
+    assert jaw_after(switched, -0.35) < 0.05 and jaw_after(switched, 0.0) > 0.9
+    arm = np.array([0.3, -0.2, 0.1], np.float32)
+    np.testing.assert_array_equal(switched.action(np.append(arm, np.float32(-0.01))), np.append(arm, np.float32(-1.0)))
+    for env in (plain, switched):
+        env.close()
+
+
+def test_a_run_recorded_before_a_setting_existed_loads_and_resumes_with_its_default(tmp_path):
+    """A run folder whose config.yaml predates a key (binary_jaw, keypoint_stride) reads that key at
+    its default, so the run loads, and --resume of the same config finds no difference."""
+    cfg = cfgmod.load(write_config(tmp_path, algo="ddpg_her", env_id="RlmanReachRail-v1"))
+    record = cfgmod.to_record(cfg)
+    del record["binary_jaw"]
+    saved = tmp_path / "config.yaml"
+    saved.write_text(yaml.safe_dump(record))
+    assert cfgmod.read_saved(saved)["binary_jaw"] is False
+    assert cfgmod.differ(cfg, cfgmod.read_saved(saved)) == ""
+    assert "binary_jaw" in cfgmod.differ(cfg, {**record, "binary_jaw": True})
 
 
 def test_a_fail_ends_training_and_test_episodes():

@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from baselines.config import BOOL, FLOAT, INT, Param, non_negative, positive, probability, repo_path
 from baselines.run import train as run_training
+from baselines.wrappers import BinaryJawActions
 from rlman_ms.demos import convert, load_goal_transitions, load_trajectories
 from rlman_ms.learning import DemoStateResets, ReverseCurriculumResets
 
@@ -47,6 +48,7 @@ PARAMS = {
                                   check=lambda v: None if 0.0 < v <= 1.0 else "must lie in (0, 1]"),
     "curriculum_hold": Param(50, INT, "curriculum: steps a curriculum episode lasts past its demo's end", check=positive),
     "fail_ends_episode": Param(False, BOOL, "end training episodes at the first fail, valued as an absorbing failure"),
+    "binary_jaw": Param(False, BOOL, "the jaw action as a switch, in training and tests: below 0 closes fully, else opens (BinaryJawActions)"),
     "bc_pretrain_steps": Param(0, INT, "BC (actor) and TD (critic) updates on the demos before the first env step", check=non_negative),
     "n_sampled_goal": Param(4, INT, "HER: relabelled goals per transition", check=positive),
     "train_freq": Param(10, INT, "env steps between updates", check=positive),
@@ -76,7 +78,7 @@ def check(cfg) -> list[str]:
 
 
 def wrap_env(cfg):
-    return None
+    return BinaryJawActions if cfg.binary_jaw else None
 
 
 class DDPGDemo(TD3):

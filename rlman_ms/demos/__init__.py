@@ -22,6 +22,7 @@ import torch
 
 import rlman_ms
 from rlman_ms.utils.files import atomic_write_json, sha256, staging_dir
+from rlman_ms.wrappers import below_action_wrappers
 
 ENV_PREFIX = "rlman_ms:"
 """Env ids in our demo files carry this gymnasium module prefix, so that ManiSkill's replay
@@ -216,7 +217,8 @@ def load_goal_transitions(path, env) -> dict:
     stepped with the file's actions, so the observations and goals are exactly what the env
     gives for them (the file's own obs mode does not matter; its control mode must be the env's).
     """
-    if not (hasattr(env, "observation_from_env") and hasattr(env, "compute_reward")):  # a GoalEnvWrapper
+    goal_env = below_action_wrappers(env)  # env steps (its action wrappers apply); goal_env observes
+    if not (hasattr(goal_env, "observation_from_env") and hasattr(goal_env, "compute_reward")):  # a GoalEnvWrapper
         raise TypeError("load_goal_transitions needs a GoalEnvWrapper env (rlman_ms.learning.make_env(..., kind='goal'))")
     u = env.unwrapped
     traj = load_trajectories(path, env_id=u.spec.id if u.spec else None, control_mode=u.control_mode, action_dim=_action_dim(env))
@@ -228,7 +230,7 @@ def load_goal_transitions(path, env) -> dict:
             obs, _ = env.reset(seed=traj.episodes[i].get("episode_seed"))
             if "env_states" in ep:
                 u.set_state_dict(index_state(ep["env_states"], 0))
-                obs = env.observation_from_env()
+                obs = goal_env.observation_from_env()
             n = ep["actions"].shape[0]
             for t, action in enumerate(ep["actions"]):
                 nxt, reward, _, _, info = env.step(action)
