@@ -1,4 +1,4 @@
-"""Observation wrappers."""
+"""Observation wrappers, and the helper that finds the env under action wrappers."""
 from __future__ import annotations
 
 from typing import Sequence, Union
