@@ -21,6 +21,7 @@ import numpy as np
 
 from baselines.evaluation import EVAL_SEED_BASE, evaluate, summarise
 from baselines.run import Run, RunError, load_run
+from baselines.wrappers import BinaryJawActions
 from rlman_ms.randomization import from_text
 from rlman_ms.utils.files import atomic_write_json
 from rlman_ms.utils.render import renderer_held
@@ -71,6 +72,8 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--video", type=int, default=2, help="episodes to record as mp4")
     p.add_argument("--failure-videos", type=int, default=0, help="the first N failed test episodes to record (mp4 + strip PNG)")
+    p.add_argument("--binary-jaw", action="store_true",
+                   help="test with the jaw command as a switch (BinaryJawActions), whether or not the run trained with it")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE * 3, help="first test seed")
     p.add_argument("--out", default=None, help="default: <run>/eval")
     a = p.parse_args(argv)
@@ -88,6 +91,9 @@ def evaluate_run(a) -> dict:
     if a.volume is not None:
         cfg.eval_volume = a.volume
     run = Run(cfg, out=a.run)
+    if a.binary_jaw and run.wrap_env is not BinaryJawActions:  # a run that trained with it has it already
+        inner = run.wrap_env
+        run.wrap_env = lambda env: BinaryJawActions(inner(env) if inner else env)
     probe = run.make_one(cfg.eval_volume)
     if probe.observation_space != model.observation_space or probe.action_space != model.action_space:
         raise RunError(f"{cfg.env_id} (these settings) has other observation/action spaces than the model was trained on")
@@ -101,7 +107,8 @@ def evaluate_run(a) -> dict:
     out = Path(a.out or Path(a.run) / "eval")
     out.mkdir(parents=True, exist_ok=True)
     rows = evaluate(predict, lambda: run.make_one(cfg.eval_volume), a.episodes, seed_base=a.seed)
-    summary = dict(run=str(a.run), env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume, **summarise(rows))
+    summary = dict(run=str(a.run), env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
+                   binary_jaw=bool(a.binary_jaw or getattr(cfg, "binary_jaw", False)), **summarise(rows))
     with open(out / "episodes.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()

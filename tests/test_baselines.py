@@ -106,6 +106,19 @@ def test_a_committed_config_runs_its_pipeline_end_to_end(name, tmp_path):
         from baselines.wrappers import BinaryJawActions, find_wrapper
 
         find_wrapper(Run(loaded, out=out).make_one(), BinaryJawActions)
+    if name == "ddpg_her":  # a run without the switch, tested with it: the jaw commands reach the env as -1 or +1
+        from baselines.evaluate import main as evaluate
+        from rlman_ms.robot.psm import DVRKPSM as PSM
+
+        sent = []
+        original = PSM.set_action
+        PSM.set_action = lambda self, action: (sent.append(np.asarray(action, dtype=np.float32).reshape(-1)[-1]), original(self, action))[1]
+        try:
+            ev = evaluate([str(out), "--episodes", "1", "--video", "0", "--binary-jaw", "--out", str(tmp_path / "ev")])
+        finally:
+            PSM.set_action = original
+        assert ev["binary_jaw"] and ev["eval_episodes"] == 1
+        assert len(sent) >= 100 and set(np.unique(sent)) <= {-1.0, 1.0}
     # a run without extras writes exactly the summary keys take_over leaves out of the extras
     extras = set(summary) - SUMMARY_FIELDS
     assert extras <= {"aux_pretrain_frames", "aux_pretrain_updates"}, extras
