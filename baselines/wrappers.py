@@ -58,7 +58,7 @@ class BinaryJawActions(gym.ActionWrapper):
     closes the jaws fully below 0 and opens them fully from 0 up; the arm's part passes as it is.
     A deterministic actor trained on demos whose jaw commands are all -1 or +1 can settle on an
     average between them at the grasp site (-0.35 holds the jaws a third open, short of a grasp:
-    docs/learning.md); the switch turns any closing command into a full close."""
+    results/REPORT.md, RlmanPickPlaceRail-v1); the switch turns any closing command into a full close."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
