@@ -77,7 +77,6 @@ SHORT = {  # a committed config of each algorithm and observation kind, shortene
     "sac": ("RlmanReachRail-v1/sac_her.yaml", 300, ["learning_starts=100"]),
     "sac_state": ("RlmanPickPlaceRailObstacles-v1/sac.yaml", 300, ["learning_starts=100"]),
     "ddpg_her": ("RlmanPickRail-v1/ddpg_her_demos.yaml", 300, ["learning_starts=100"]),
-    "ddpg_her_binary_jaw": ("RlmanPickPlaceRail-v1/ddpg_her_demos_lownoise_binaryjaw.yaml", 300, ["learning_starts=100"]),
     "dagger": ("RlmanPickPlaceRailObstacles-v1/dagger.yaml", 200, ["learning_starts=100"]),
     "dqn_image": ("RlmanReachTarget-v1/dqn_image_20k.yaml", 200,
                   ["learning_starts=50", "batch_size=16", "net_arch=[32]", "aux_pretrain_frames=12", "aux_pretrain_steps=20"]),
@@ -101,11 +100,6 @@ def test_a_committed_config_runs_its_pipeline_end_to_end(name, tmp_path):
         assert (out / "demos" / "trajectory.state.pd_ee_delta_pos.physx_cpu.h5").is_file()  # converted with the replay tool
     loaded, model, norm = load_run(out)
     assert model.num_timesteps == steps and loaded.label == cfg.label
-    if getattr(cfg, "binary_jaw", False):  # the switch sits in the run's every env, training's and tests'
-        from baselines.run import Run
-        from baselines.wrappers import BinaryJawActions, find_wrapper
-
-        find_wrapper(Run(loaded, out=out).make_one(), BinaryJawActions)
     if name == "ddpg_her":  # a run without the switch, tested with it: the jaw commands reach the env as -1 or +1
         from baselines.evaluate import main as evaluate
         from rlman_ms.robot.psm import DVRKPSM as PSM
@@ -169,10 +163,17 @@ def pick_demos(tmp_path_factory):
 
 
 def test_ddpg_her_with_demos_pretraining_and_fails(tmp_path, pick_demos, capsys):
+    """DDPG+HER with everything on: demo buffer, demo-state resets, BC pretraining, fails ending
+    episodes and the jaw switch (binary_jaw), which sits under the demo resets and the demo loading."""
+    from baselines.run import Run
+    from baselines.wrappers import BinaryJawActions, find_wrapper
+
     out = tmp_path / "ddpg"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickRail-v1", demos=str(pick_demos), learning_starts=100,
-                          demo_reset_prob=0.5, fail_ends_episode=True, bc_pretrain_steps=200)
+                          demo_reset_prob=0.5, fail_ends_episode=True, bc_pretrain_steps=200, binary_jaw=True)
     train(config, out, "total_steps=300")
+    loaded, _, _ = load_run(out)
+    find_wrapper(Run(loaded, out=out).make_one(), BinaryJawActions)  # in every env of the run, training and tests
     printed = capsys.readouterr().out
     assert "demo buffer: 2 episodes" in printed and "2 end in success" in printed
     # the pretraining fits the demo actions, and the pretrained policy's test is metrics.csv's first row
