@@ -242,10 +242,15 @@ class DemoStateResets(gym.Wrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             self.rng = np.random.default_rng([int(seed), 7919])
-        self.from_demo = self.prob > 0 and self.rng.random() < self.prob
+        prob = self.start_probability()
+        self.from_demo = prob > 0 and self.rng.random() < prob
         if self.from_demo:
             obs, info = self.start_from(*self.pick_start())
         return obs, info
+
+    def start_probability(self) -> float:
+        """The chance that the next episode starts from a demo state."""
+        return self.prob
 
     def pick_start(self) -> tuple[int, int]:
         """(demo, step) of a demo-state start: a random step of a random demo."""
@@ -271,15 +276,26 @@ class ReverseCurriculumResets(DemoStateResets):
     to redo the demo's last `back` steps and then hold the goal. It counts as a success when the
     goal is met at any of its steps: the training policy explores with noise that can knock a
     placed rail off its 3 mm goal again, and what the curriculum asks is whether the policy gets
-    there from that start (holding it is what the sparse reward teaches). Once `window` such
+    there from that start (holding it is what the sparse reward teaches); with `judge="end"` it
+    counts only when the goal is still met at its last step, as the tests judge. Once `window` such
     episodes have ended and at least `threshold` of them succeeded, `back` grows by `step` and the
     count starts again, so the starts move from the demos' ends towards their initial states as
-    the policy learns; the other episodes start from the task's own initial states. `curriculum_state()` / `load_curriculum_state()` save and
-    restore the curriculum with a run's checkpoint."""
+    the policy learns; the other episodes start from the task's own initial states. Once the
+    starts are the demos' initial states (`done`), `final_prob` (if given) replaces `prob`: RFCL's
+    forward stage, which trains on the task's own initial states rather than the few the demos
+    began from. `curriculum_state()` / `load_curriculum_state()` save and restore the curriculum
+    with a run's checkpoint."""
+
+    JUDGES = ("once", "end")
 
     def __init__(self, env: gym.Env, path, prob: float, *, step: int = 5, window: int = 20, threshold: float = 0.6,
-                 hold: int = 50, seed: Optional[int] = None):
+                 hold: int = 50, judge: str = "once", final_prob: Optional[float] = None, seed: Optional[int] = None):
         super().__init__(env, path, prob, seed)
+        if judge not in self.JUDGES:
+            raise ValueError(f"unknown curriculum judge {judge!r}; expected one of {self.JUDGES}")
+        if final_prob is not None and not 0.0 <= final_prob <= 1.0:
+            raise ValueError(f"curriculum final probability must lie in [0, 1], got {final_prob}")
+        self.judge, self.final_prob = judge, final_prob
         for name, v in (("step", step), ("window", window), ("hold", hold)):
             if int(v) != v or v < 1:
                 raise ValueError(f"curriculum {name} must be a whole number >= 1, got {v}")
@@ -303,6 +319,9 @@ class ReverseCurriculumResets(DemoStateResets):
         t = max(0, last - self.back + int(self.rng.integers(self.step_size)))
         return i, min(t, last - 1)
 
+    def start_probability(self) -> float:
+        return self.final_prob if self.done and self.final_prob is not None else self.prob
+
     def reset(self, *, seed=None, options=None):
         obs, info = super().reset(seed=seed, options=options)
         self.reached = False
@@ -315,10 +334,11 @@ class ReverseCurriculumResets(DemoStateResets):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if self.horizon is not None:
             self.horizon -= 1
-            self.reached = self.reached or bool(info.get("success", False))
+            success = bool(info.get("success", False))
+            self.reached = self.reached or success
             truncated = truncated or self.horizon <= 0
             if terminated or truncated:
-                self.record(self.reached)
+                self.record(self.reached if self.judge == "once" else success)
                 self.horizon = None
         return obs, reward, terminated, truncated, info
 

@@ -201,6 +201,9 @@ def test_ddpg_her_with_demos_pretraining_and_fails(tmp_path, pick_demos, capsys)
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", demos="demos/RlmanPickRail-v1/scripted/trajectory.h5",
           demo_curriculum=True), "demo_curriculum: needs demo_reset_prob > 0"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", curriculum_threshold=0.0), r"curriculum_threshold: 0.0 must lie in \(0, 1\]"),
+    (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", curriculum_judge="end"), "curriculum_judge: needs demo_curriculum"),
+    (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", curriculum_judge="last"), r"curriculum_judge: 'last' is not one of \['once', 'end'\]"),
+    (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", curriculum_final_prob=1.5), r"curriculum_final_prob: 1.5 must lie in \[0, 1\]"),
     (dict(algo="dagger", env_id="RlmanPickRail-v1", beta_decay=1.5), r"beta_decay: 1.5 must lie in \[0, 1\]"),
     (dict(algo="dagger", env_id="RlmanPickRail-v1", num_envs=2), "num_envs: dagger labels one in-process env"),
     (dict(algo="dqn_image", env_id="RlmanReachTarget-v1", obs_mode="image", aux_pretrain_loss=0.01),
@@ -290,8 +293,10 @@ def checkpoint_progress(out, folders):
     return None
 
 
-CURRICULUM = dict(env_id="RlmanPickRail-v1", demo_reset_prob=1.0, demo_curriculum=True, curriculum_hold=95)
-"""Every episode on a demo curriculum; its episodes keep the task's 100 steps (5 + 95), so epochs count as usual."""
+CURRICULUM = dict(env_id="RlmanPickRail-v1", demo_reset_prob=1.0, demo_curriculum=True, curriculum_hold=95,
+                  curriculum_judge="end", curriculum_final_prob=0.3)
+"""Every episode on a demo curriculum, judged at its end; its episodes keep the task's 100 steps
+(5 + 95), so epochs count as usual."""
 
 
 @pytest.mark.parametrize("algo,total,kill_epoch,settings", [("ddpg_her", 600, 2, CURRICULUM), ("dagger", 400, 2, {})],

@@ -160,7 +160,7 @@ def _flat_state(state) -> np.ndarray:
     return np.asarray(state, dtype=np.float64).ravel()
 
 
-def test_reverse_curriculum_starts_near_the_demo_ends_and_moves_back_on_success():
+def test_reverse_curriculum_starts_near_the_demo_ends_and_moves_back_on_success(monkeypatch):
     from rlman_ms.demos import index_state
     from rlman_ms.learning import ReverseCurriculumResets
 
@@ -204,6 +204,27 @@ def test_reverse_curriculum_starts_near_the_demo_ends_and_moves_back_on_success(
     # once back exceeds every demo, the starts are the demos' initial states
     cur.back = int(cur.lengths.max()) + 5
     assert cur.done and all(cur.pick_start()[1] == 0 for _ in range(10))
+    # the forward stage: once done, final_prob is the share of demo starts (0: the task's own episodes)
+    cur.final_prob = 0.0
+    cur.reset(seed=5)
+    assert not cur.from_demo and cur.horizon is None
+    cur.final_prob = None
+    cur.reset(seed=5)
+    assert cur.from_demo and cur.horizon is not None
+    cur.back = 5
+    # judged at the end: an episode that meets the goal and then leaves it is not a success
+    cur.judge, cur.outcomes = "end", []
+    cur.reset(seed=0)
+    cur.horizon = 3
+    with monkeypatch.context() as m:  # scripted successes stand in for the env's steps
+        for episode in ((False, True, False), (False, False, True)):
+            cur.reset(seed=0)
+            cur.horizon = 3
+            for ok in episode:
+                m.setattr(cur.env, "step", lambda a, ok=ok: (None, -1.0, False, False, {"success": ok}))
+                cur.step(zero)
+    assert cur.outcomes == [False, True]
+    cur.judge, cur.outcomes = "once", []
     # prob 0: the task's own episodes, no horizon of the curriculum
     cur.prob = 0.0
     plain = make_env("RlmanPickRail-v1", "goal", reward_mode="sparse")
@@ -212,7 +233,8 @@ def test_reverse_curriculum_starts_near_the_demo_ends_and_moves_back_on_success(
     np.testing.assert_allclose(a["observation"], b["observation"], atol=1e-6)
     assert cur.horizon is None
     for bad, message in ((dict(step=0), "step must be a whole number"), (dict(threshold=0.0), "threshold must lie in"),
-                         (dict(hold=2.5), "hold must be a whole number")):
+                         (dict(hold=2.5), "hold must be a whole number"), (dict(judge="last"), "unknown curriculum judge"),
+                         (dict(final_prob=2.0), "final probability must lie in")):
         with pytest.raises(ValueError, match=message):
             ReverseCurriculumResets(env, path, prob=0.5, **bad)
     env.close(); plain.close()

@@ -4,7 +4,8 @@ agent's own in every update, and a behaviour-cloning loss on the demo samples, f
 critic (Q-filter: clone a demo action only where the critic rates it above the policy's action).
 With demo_reset_prob a share of the training episodes start from demo states: random ones, or
 with demo_curriculum a reverse curriculum that starts them near the demos' ends and moves the
-starts back as the policy succeeds from them (rlman_ms.learning.ReverseCurriculumResets).
+starts back as the policy succeeds from them (rlman_ms.learning.ReverseCurriculumResets), and
+with curriculum_final_prob a forward stage on the task's own initial states once it is done.
 td3: TD3 instead of DDPG (twin critics, delayed actor, target smoothing).
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
@@ -20,7 +21,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import polyak_update
 from tqdm import tqdm
 
-from baselines.config import BOOL, FLOAT, INT, Param, non_negative, positive, probability, repo_path
+from baselines.config import BOOL, FLOAT, INT, NONE, STR, Param, non_negative, positive, probability, repo_path
 from baselines.run import train as run_training
 from baselines.wrappers import BinaryJawActions
 from rlman_ms.demos import convert, load_goal_transitions, load_trajectories
@@ -47,6 +48,10 @@ PARAMS = {
     "curriculum_threshold": Param(0.6, FLOAT, "curriculum: success share of a window that moves the starts back",
                                   check=lambda v: None if 0.0 < v <= 1.0 else "must lie in (0, 1]"),
     "curriculum_hold": Param(50, INT, "curriculum: steps a curriculum episode lasts past its demo's end", check=positive),
+    "curriculum_judge": Param("once", STR, "curriculum: an episode succeeds when the goal is met at any step (once) "
+                              "or still at its last step (end, as the tests judge)", choices=ReverseCurriculumResets.JUDGES),
+    "curriculum_final_prob": Param(None, FLOAT + NONE, "curriculum: share of demo-state starts once every start is a demo's "
+                                   "initial state (the forward stage; default: demo_reset_prob)", check=probability),
     "fail_ends_episode": Param(False, BOOL, "end training episodes at the first fail, valued as an absorbing failure"),
     "binary_jaw": Param(False, BOOL, "the jaw action as a switch, in training and tests: below 0 closes fully, else opens (BinaryJawActions)"),
     "bc_pretrain_steps": Param(0, INT, "BC (actor) and TD (critic) updates on the demos before the first env step", check=non_negative),
@@ -69,6 +74,9 @@ def check(cfg) -> list[str]:
         errors.append("obs_mode: ddpg_her trains on (goal) state observations")
     if cfg.demo_curriculum and not cfg.demo_reset_prob:
         errors.append("demo_curriculum: needs demo_reset_prob > 0 (the share of curriculum starts)")
+    for key, default in (("curriculum_judge", "once"), ("curriculum_final_prob", None)):
+        if getattr(cfg, key) != default and not cfg.demo_curriculum:
+            errors.append(f"{key}: needs demo_curriculum")
     for key, default in (("demo_reset_prob", 0.0), ("bc_pretrain_steps", 0), ("q_filter", True)):
         if getattr(cfg, key) != default and not cfg.demos:
             errors.append(f"{key}: needs demos")
@@ -248,7 +256,8 @@ def train(run) -> dict:
     if cfg.demo_curriculum:
         run.wrap_train_env = lambda env: ReverseCurriculumResets(
             env, demos, cfg.demo_reset_prob, step=cfg.curriculum_step, window=cfg.curriculum_window,
-            threshold=cfg.curriculum_threshold, hold=cfg.curriculum_hold)
+            threshold=cfg.curriculum_threshold, hold=cfg.curriculum_hold, judge=cfg.curriculum_judge,
+            final_prob=cfg.curriculum_final_prob)
     elif cfg.demo_reset_prob:
         run.wrap_train_env = lambda env: DemoStateResets(env, demos, cfg.demo_reset_prob)
     if cfg.fail_ends_episode:
