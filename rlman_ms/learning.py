@@ -220,8 +220,7 @@ class DemoStateResets(gym.Wrapper):
 
     def __init__(self, env: gym.Env, path, prob: float, seed: Optional[int] = None):
         super().__init__(env)
-        if not 0.0 <= prob <= 1.0:
-            raise ValueError(f"demo reset probability must lie in [0, 1], got {prob}")
+        _check_probability("demo reset probability", prob)
         self.observed = below_action_wrappers(env)  # the wrapper whose observations the episodes see
         if not isinstance(self.observed, (GoalEnvWrapper, FlatEnv)) or env.unwrapped.obs_mode not in ("state", "state_dict"):
             raise TypeError("DemoStateResets wraps a state or goal env from rlman_ms.learning.make_env")
@@ -293,8 +292,8 @@ class ReverseCurriculumResets(DemoStateResets):
         super().__init__(env, path, prob, seed)
         if judge not in self.JUDGES:
             raise ValueError(f"unknown curriculum judge {judge!r}; expected one of {self.JUDGES}")
-        if final_prob is not None and not 0.0 <= final_prob <= 1.0:
-            raise ValueError(f"curriculum final probability must lie in [0, 1], got {final_prob}")
+        if final_prob is not None:
+            _check_probability("curriculum final probability", final_prob)
         self.judge, self.final_prob = judge, final_prob
         for name, v in (("step", step), ("window", window), ("hold", hold)):
             if int(v) != v or v < 1:
@@ -355,6 +354,11 @@ class ReverseCurriculumResets(DemoStateResets):
 
     def load_curriculum_state(self, state: dict) -> None:
         self.back, self.outcomes = int(state["back"]), [bool(x) for x in state["outcomes"]]
+
+
+def _check_probability(name: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must lie in [0, 1], got {value}")
 
 
 def _state_len(states) -> int:

@@ -214,8 +214,6 @@ def test_reverse_curriculum_starts_near_the_demo_ends_and_moves_back_on_success(
     cur.back = 5
     # judged at the end: an episode that meets the goal and then leaves it is not a success
     cur.judge, cur.outcomes = "end", []
-    cur.reset(seed=0)
-    cur.horizon = 3
     with monkeypatch.context() as m:  # scripted successes stand in for the env's steps
         for episode in ((False, True, False), (False, False, True)):
             cur.reset(seed=0)
