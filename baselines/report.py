@@ -18,6 +18,8 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
+import yaml
+
 import matplotlib
 import numpy as np
 
@@ -34,9 +36,47 @@ HEADER = ("| task | method | config | seeds | randomisation | train -> test | te
           "| fail rate | gap (train - test) | env steps | wall time / run | rlman_ms |")
 
 
+# What a run records that does not change what it trains: its bookkeeping and the config's text.
+BOOKKEEPING = {"description", "seeds", "seed", "out", "resume", "no_progress", "tag", "threads", "report", "label",
+               "config_file"}
+
+
+class ConfigDrift(SystemExit):
+    """A reported run was trained with settings its config no longer says."""
+
+
+def recorded_settings(run: Path) -> dict:
+    """The settings a run was trained with: config.yaml, or args.json for runs older than it."""
+    if (run / "config.yaml").is_file():
+        return yaml.safe_load((run / "config.yaml").read_text()) or {}
+    if (run / "args.json").is_file():
+        return json.loads((run / "args.json").read_text())
+    return {}
+
+
+def config_drift(run: Path, cfg, preset: str) -> dict:
+    """{setting: (the run's value, the config's value)} for each trained-with setting that the
+    config now gives differently. A setting the run did not record is not compared (runs older than
+    it trained with its default); two known renamings are not drift: the oldest runs recorded the
+    label as `algo`, and a preset's runs learn from the sweep's demos matched to the preset."""
+    want = vars(cfg)
+    drift = {}
+    for key, value in recorded_settings(run).items():
+        if key in BOOKKEEPING or key not in want or value == want[key]:
+            continue
+        if key == "algo" and value == cfg.label:
+            continue
+        if key == "demos" and value and Path(value).parts[-4:] == ("_demos", cfg.env_id, f"{preset}-{cfg.volume}", "trajectory.h5"):
+            continue
+        drift[key] = (value, want[key])
+    return drift
+
+
 def load_rows(runs_root: Path) -> list[dict]:
-    """One dict per reported config: the config, its runs' summaries and curves."""
-    rows = []
+    """One dict per reported config: the config, its runs' summaries and curves. A run trained with
+    settings its config no longer gives is an error (ConfigDrift): the row would publish a number
+    that its config does not reproduce."""
+    rows, drifted = [], []
     for path in cfgmod.all_configs():
         cfg = cfgmod.load(path)
         if not cfg.report:
@@ -47,12 +87,19 @@ def load_rows(runs_root: Path) -> list[dict]:
             d = run_dir(runs_root, cfg.env_id, cfg.label, preset, cfg.volume, seed)
             if not (d / "summary.json").is_file():
                 continue
+            drift = config_drift(d, cfg, preset)
+            if drift:
+                said = ", ".join(f"{k} {v[0]!r} (config: {v[1]!r})" for k, v in sorted(drift.items()))
+                drifted.append(f"  {d}: trained with {said}")
             curve = []
             if (d / "metrics.csv").is_file():
                 with open(d / "metrics.csv") as f:
                     curve = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
             runs.append(dict(dir=d, seed=seed, summary=json.loads((d / "summary.json").read_text()), curve=curve))
         rows.append(dict(cfg=cfg, config=cfgmod.relative(path), preset=preset, runs=runs))
+    if drifted:
+        raise ConfigDrift("error: runs whose configs have changed since they were trained; rerun them or restore "
+                          "the configs:\n" + "\n".join(drifted))
     return rows
 
 

@@ -6,6 +6,7 @@ import csv
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -482,6 +483,23 @@ def test_the_committed_report_is_what_the_committed_runs_give():
     from baselines import report
 
     assert report.main(["--check"]) == 0
+
+
+def test_the_report_refuses_runs_whose_config_has_changed_since(tmp_path):
+    """A committed row's run copied under another root reports as it is; the same run with a
+    budget its config no longer gives stops the report, naming the run and the setting."""
+    from baselines import report
+
+    rel = Path("RlmanReachTarget-v1") / "ppo" / "default-full" / "seed0"
+    run = tmp_path / rel
+    shutil.copytree(REPO / "results" / "runs" / rel, run, ignore=shutil.ignore_patterns("*.zip", "tb"))
+    rows = [r for r in report.load_rows(tmp_path) if r["runs"]]
+    assert [(r["cfg"].label, len(r["runs"])) for r in rows] == [("ppo", 1)]
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    (run / "config.yaml").write_text(yaml.safe_dump(dict(saved, total_steps=saved["total_steps"] // 2)))
+    with pytest.raises(report.ConfigDrift, match=re.escape(f"{run}: trained with total_steps {saved['total_steps'] // 2} "
+                                                          f"(config: {saved['total_steps']})")):
+        report.load_rows(tmp_path)
 
 
 def test_iqm_and_bootstrap():
