@@ -18,10 +18,9 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
-import yaml
-
 import matplotlib
 import numpy as np
+import yaml
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
