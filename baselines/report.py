@@ -20,7 +20,6 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
-import yaml
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -35,9 +34,9 @@ HEADER = ("| task | method | config | seeds | randomisation | train -> test | te
           "| fail rate | gap (train - test) | env steps | wall time / run | rlman_ms |")
 
 
-# What a run records that does not change what it trains: its bookkeeping and the config's text.
-BOOKKEEPING = {"description", "seeds", "seed", "out", "resume", "no_progress", "tag", "threads", "report", "label",
-               "config_file"}
+# What a run records that does not change what it trains: the command line's settings
+# (cfgmod.RUNTIME), the config's text and how it reports, and the oldest runs' args.json bookkeeping.
+BOOKKEEPING = set(cfgmod.RUNTIME) | {"description", "seeds", "report", "label"} | {"out", "resume", "tag"}
 
 
 class ConfigDrift(SystemExit):
@@ -45,9 +44,10 @@ class ConfigDrift(SystemExit):
 
 
 def recorded_settings(run: Path) -> dict:
-    """The settings a run was trained with: config.yaml, or args.json for runs older than it."""
+    """The settings a run was trained with: config.yaml (keys added since at their defaults,
+    cfgmod.read_saved), or args.json for runs older than it."""
     if (run / "config.yaml").is_file():
-        return yaml.safe_load((run / "config.yaml").read_text()) or {}
+        return cfgmod.read_saved(run / "config.yaml")
     if (run / "args.json").is_file():
         return json.loads((run / "args.json").read_text())
     return {}
@@ -55,9 +55,9 @@ def recorded_settings(run: Path) -> dict:
 
 def config_drift(run: Path, cfg, preset: str) -> dict:
     """{setting: (the run's value, the config's value)} for each trained-with setting that the
-    config now gives differently. A setting the run did not record is not compared (runs older than
-    it trained with its default); two known renamings are not drift: the oldest runs recorded the
-    label as `algo`, and a preset's runs learn from the sweep's demos matched to the preset."""
+    config now gives differently. A setting the schema does not know is not compared. Two known
+    renamings are not drift: the oldest runs recorded the label as `algo`, and a preset's runs
+    learn from the sweep's demos matched to the preset."""
     want = vars(cfg)
     drift = {}
     for key, value in recorded_settings(run).items():
