@@ -1,6 +1,6 @@
 """The results report: results/REPORT.md, its figures and results/results.csv, generated from the
 run folders (results/runs/) and the configs (baselines/configs/). Never edit REPORT.md by hand:
-the per-task text comes from baselines/notes/<task>.md.
+the per-task text comes from baselines/notes/<task>.md, the Targets table from baselines/targets.yaml.
 
     python -m baselines.report                  # rewrite results/REPORT.md, the figures, results.csv
     python -m baselines.report --check          # exit 1 if REPORT.md is not what the runs give
@@ -25,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from baselines import config as cfgmod  # noqa: E402
+from baselines import targets  # noqa: E402
 from baselines.evaluation import bootstrap_ci, iqm  # noqa: E402
 from baselines.sweep import preset_name, run_dir  # noqa: E402
 from rlman_ms.utils.files import atomic_file, atomic_write_text  # noqa: E402
@@ -217,6 +218,10 @@ def report_text(rows: list[dict], figures: dict) -> str:
              "rail start poses (docs/reliability.md), so they are the earlier physics.", "",
              HEADER, "|" + "---|" * 13]
     lines += [table_line(r) for task in sorted(by_task) for r in by_task[task]]
+    lines += ["", "## Targets", "",
+              "What the benchmark asks of learned policies ([targets.yaml](../baselines/targets.yaml)), each judged on the",
+              "best row above that it covers with at least its seeds within its budget (`baselines.targets`).", "",
+              *targets.table(rows, stats)]
     for task in sorted(by_task):
         lines += ["", f"## {task}", ""]
         note = NOTES / f"{task}.md"

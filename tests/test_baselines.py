@@ -502,6 +502,65 @@ def test_the_report_refuses_runs_whose_config_has_changed_since(tmp_path):
         report.load_rows(tmp_path)
 
 
+def _target_row(label, n, iqm, fail=0.0, gap=None, steps=60000, wall=30.0, volume="full", eval_volume="full", preset="default"):
+    """A report row and its statistics (report.stats' keys) without runs on disk."""
+    from types import SimpleNamespace
+
+    cfg = SimpleNamespace(env_id="RlmanPickPlaceRail-v1", algo="ddpg_her", label=label, demos="demos/x.h5", obs_mode="state",
+                          volume=volume, eval_volume=eval_volume)
+    s = dict(n=n, iqm=iqm, mean=iqm, fail=fail, gap=gap, env_steps=steps, wall_min=wall, ci=(iqm - 0.1, iqm) if n >= 3 else None)
+    return dict(cfg=cfg, preset=preset, stats=s)
+
+
+def test_targets_judge_the_best_row_with_the_seeds_within_the_budget(tmp_path):
+    """A target is met only by a row with enough seeds within its budget; a miss says by how
+    much, and with no such row the verdict names what keeps the nearest row out."""
+    from baselines import targets
+
+    t = dict(task="RlmanPickPlaceRail-v1", method="m", algo=["ddpg_her"], demos=True, success=0.95, max_fail=0.05,
+             max_steps=60000, max_wall_min=120, preset="default")
+    stats = lambda r: r["stats"]  # noqa: E731
+    few_seeds, over_budget = _target_row("few", 2, 1.0), _target_row("long", 4, 1.0, steps=90000)
+    slow, short = _target_row("slow", 4, 1.0, wall=300.0), _target_row("short", 4, 0.91)
+    v = targets.judge(t, [few_seeds, over_budget, slow, short], stats, 4)
+    assert (v["status"], v["row"]["cfg"].label, v["why"]) == ("missed", "short", ["IQM 0.91 < 0.95, missed by 0.04"])
+    v = targets.judge(t, [short, _target_row("good", 4, 0.96)], stats, 4)
+    assert (v["status"], v["row"]["cfg"].label) == ("met", "good")
+    v = targets.judge(t, [_target_row("crashes", 4, 0.97, fail=0.2)], stats, 4)
+    assert (v["status"], v["why"]) == ("missed", ["fail rate 0.20 > 0.05"])
+    v = targets.judge(t, [few_seeds, slow], stats, 4)
+    assert (v["status"], v["row"]["cfg"].label, v["why"]) == ("no row", "slow", ["300 min a run > 120"])
+    assert targets.judge(t, [few_seeds], stats, 4)["why"] == ["2 of 4 seeds"]
+    # a row-only target (the PPO and SAC baselines) wants the whole budget, whatever the success
+    row_only = {k: v for k, v in t.items() if k not in ("success", "max_fail")}
+    assert targets.judge(row_only, [_target_row("zero", 4, 0.0)], stats, 4)["status"] == "row"
+    assert targets.judge(row_only, [_target_row("part", 4, 0.5, steps=20000)], stats, 4)["why"] == ["20k steps of the 60k budget"]
+    # the split target judges only its preset's train -> test rows, and its gap
+    split = dict(t, preset="E2", volume="train", eval_volume="test", max_gap=0.05)
+    rows = [_target_row("full", 4, 1.0, preset="E2"), _target_row("split", 4, 0.97, gap=0.08, preset="E2", volume="train", eval_volume="test")]
+    v = targets.judge(split, rows, stats, 4)
+    assert (v["row"]["cfg"].label, v["why"]) == ("split", ["gap 0.08 > 0.05"])
+
+
+def test_every_committed_target_covers_a_committed_config(tmp_path):
+    """A target that matches no config (a typo in its task, algorithm or preset) would judge
+    nothing; a targets file with an unknown key or a bad threshold is an error that names it."""
+    from baselines import report, targets
+
+    min_seeds, committed = targets.load()
+    assert min_seeds == 4 and len(committed) >= 20
+    rows = report.load_rows(tmp_path)  # every reported config, no runs
+    for t in committed:
+        assert any(targets.matches(t, r) for r in rows), f"no config for the target {t}"
+    bad = tmp_path / "targets.yaml"
+    bad.write_text("targets:\n  - {task: RlmanPickRail-v1, method: m, max_steps: 1000, succes: 0.9}\n")
+    with pytest.raises(targets.TargetError, match=r"target 1 \(RlmanPickRail-v1, m\): unknown keys \['succes'\]"):
+        targets.load(bad)
+    bad.write_text("targets:\n  - {task: RlmanPickRail-v1, method: m, max_steps: 1000, success: 95}\n")
+    with pytest.raises(targets.TargetError, match=r"success 95 must lie in \[0, 1\]"):
+        targets.load(bad)
+
+
 def test_iqm_and_bootstrap():
     from baselines.evaluation import bootstrap_ci, iqm
 
