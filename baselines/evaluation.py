@@ -80,3 +80,8 @@ def bootstrap_ci(x, stat=iqm, reps: int = 2000, level: float = 0.95, seed: int =
     samples = [stat(x[rng.integers(0, len(x), len(x))]) for _ in range(reps)]
     lo, hi = np.quantile(samples, [(1 - level) / 2, (1 + level) / 2])
     return float(lo), float(hi)
+
+
+def iqm_text(iqm_value: float, ci) -> str:
+    """An IQM with its bootstrap interval as the report prints it (no interval below 3 seeds)."""
+    return f"{iqm_value:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else f"{iqm_value:.2f} (< 3 seeds)"

@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from baselines import config as cfgmod  # noqa: E402
 from baselines import targets  # noqa: E402
-from baselines.evaluation import bootstrap_ci, iqm  # noqa: E402
+from baselines.evaluation import bootstrap_ci, iqm, iqm_text  # noqa: E402
 from baselines.sweep import preset_name, run_dir  # noqa: E402
 from rlman_ms.utils.files import atomic_file, atomic_write_text  # noqa: E402
 
@@ -125,7 +125,7 @@ def table_line(row: dict) -> str:
     head = f"| {cfg.env_id} | {cfg.label} | [{Path(row['config']).name}](../{row['config']}) | {seeds} | {row['preset']} | {cfg.volume} -> {cfg.eval_volume} |"
     if not s["n"]:
         return head + " not run | | | | | | |"
-    ci = f"{s['iqm']:.2f} [{s['ci'][0]:.2f}, {s['ci'][1]:.2f}]" if s["ci"] else f"{s['iqm']:.2f} (< 3 seeds)"
+    ci = iqm_text(s["iqm"], s["ci"])
     gap = "" if s["gap"] is None else f"{s['gap']:.2f}"
     return head + f" {s['mean']:.2f} ± {s['std']:.2f} | {ci} | {s['fail']:.2f} | {gap} | {s['env_steps']} | {s['wall_min']} min | {s['version']} |"
 

@@ -19,6 +19,7 @@ import yaml
 
 import rlman_ms
 from baselines import config as cfgmod
+from baselines.evaluation import iqm_text
 from rlman_ms.randomization import PRESETS, VOLUMES
 
 TARGETS = cfgmod.REPO / "baselines" / "targets.yaml"
@@ -33,8 +34,9 @@ class TargetError(ValueError):
 
 
 def load(path: Path = TARGETS) -> tuple[int, list[dict]]:
-    """(min_seeds, targets) from a targets file, each target checked and its presets expanded to
-    one target each (`preset` set; default: the task's own randomisation)."""
+    """(min_seeds, targets) from a targets file, each target checked, its presets expanded to one
+    target each (`preset` set; default: the task's own randomisation) and its volumes given
+    (default: full, eval_volume the training volume)."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -54,12 +56,11 @@ def load(path: Path = TARGETS) -> tuple[int, list[dict]]:
         errors += [f"{k} is required" for k in REQUIRED if k not in t]
         if t.get("task") not in rlman_ms.ENV_IDS:
             errors.append(f"task {t.get('task')!r} is not one of {list(rlman_ms.ENV_IDS)}")
-        for key in ("success", "max_fail", "max_gap"):
-            if key in t and not (isinstance(t[key], (int, float)) and 0 <= t[key] <= 1):
-                errors.append(f"{key} {t[key]!r} must lie in [0, 1]")
-        for key in ("max_steps", "max_wall_min"):
-            if key in t and not (isinstance(t[key], (int, float)) and t[key] > 0):
-                errors.append(f"{key} {t[key]!r} must be > 0")
+        for keys, check in ((("success", "max_fail", "max_gap"), cfgmod.probability), (("max_steps", "max_wall_min"), cfgmod.positive)):
+            for key in (k for k in keys if k in t):
+                msg = check(t[key]) if isinstance(t[key], (int, float)) and not isinstance(t[key], bool) else "must be a number"
+                if msg:
+                    errors.append(f"{key} {t[key]!r} {msg}")
         for p in t.get("presets", []):
             if p not in PRESETS and p != "default":
                 errors.append(f"preset {p!r} is not one of {sorted(PRESETS)}")
@@ -68,8 +69,10 @@ def load(path: Path = TARGETS) -> tuple[int, list[dict]]:
                 errors.append(f"{key} {t[key]!r} is not one of {list(VOLUMES)}")
         if errors:
             raise TargetError(f"{where} ({t.get('task')}, {t.get('method')}): " + "; ".join(errors))
+        volume = t.get("volume", "full")
         for preset in t.get("presets", ["default"]):
-            out.append({**{k: v for k, v in t.items() if k != "presets"}, "preset": preset})
+            out.append({**{k: v for k, v in t.items() if k != "presets"}, "preset": preset, "volume": volume,
+                        "eval_volume": t.get("eval_volume", volume)})
     return min_seeds, out
 
 
@@ -81,8 +84,8 @@ def matches(target: dict, row: dict) -> bool:
             and ("demos" not in target or (cfg.demos is not None) == target["demos"])
             and cfg.obs_mode == target.get("obs_mode", cfg.obs_mode)
             and row["preset"] == target["preset"]
-            and cfg.volume == target.get("volume", "full")
-            and cfg.eval_volume == target.get("eval_volume", target.get("volume", "full")))
+            and cfg.volume == target["volume"]
+            and cfg.eval_volume == target["eval_volume"])
 
 
 def exclusions(target: dict, s: dict, seeds_needed: int) -> list[str]:
@@ -152,15 +155,14 @@ def table(rows: list[dict], stats: Callable[[dict], dict], path: Path = TARGETS)
              "|" + "---|" * 11]
     for t in targets:
         v = judge(t, rows, stats, seeds_needed)
-        setting = t["preset"] + (f", {t.get('volume', 'full')} -> {t.get('eval_volume', t.get('volume', 'full'))}"
-                                 if t.get("volume", "full") != "full" else "")
+        setting = t["preset"] + (f", {t['volume']} -> {t['eval_volume']}" if t["volume"] != "full" else "")
         head = f"| {t['task']} | {t['method']} | {setting} | {_ask(t)} | {_budget(t)} |"
         s = v["stats"]
         if v["row"] is None or not s["n"]:
             name = "" if v["row"] is None else v["row"]["cfg"].label
             lines.append(head + f" {name} | | | | | no row: {'; '.join(v['why'])} |")
             continue
-        ci = f"{s['iqm']:.2f} [{s['ci'][0]:.2f}, {s['ci'][1]:.2f}]" if s.get("ci") else f"{s['iqm']:.2f}"
+        ci = iqm_text(s["iqm"], s.get("ci"))
         verdict = {"met": "met", "row": "row",
                    "missed": "missed: " + "; ".join(v["why"]),
                    "no row": "no row at the budget: " + "; ".join(v["why"])}[v["status"]]

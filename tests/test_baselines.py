@@ -518,7 +518,7 @@ def test_targets_judge_the_best_row_with_the_seeds_within_the_budget(tmp_path):
     from baselines import targets
 
     t = dict(task="RlmanPickPlaceRail-v1", method="m", algo=["ddpg_her"], demos=True, success=0.95, max_fail=0.05,
-             max_steps=60000, max_wall_min=120, preset="default")
+             max_steps=60000, max_wall_min=120, preset="default", volume="full", eval_volume="full")
     stats = lambda r: r["stats"]  # noqa: E731
     few_seeds, over_budget = _target_row("few", 2, 1.0), _target_row("long", 4, 1.0, steps=90000)
     slow, short = _target_row("slow", 4, 1.0, wall=300.0), _target_row("short", 4, 0.91)
