@@ -5,7 +5,7 @@ description: >-
 algo: ddpg_her
 env_id: RlmanPickPlaceRail-v1
 label: ddpg_her_demos+reset25fine5
-seeds: [0, 1]
+seeds: [0, 1, 2, 3]
 total_steps: 40000
 randomization: E1
 volume: train
