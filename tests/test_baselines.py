@@ -651,7 +651,7 @@ def test_keypoint_map_kl_is_zero_on_the_bump_and_pulls_an_unweighted_cell():
     log_weights = torch.log_softmax(logits.flatten(-2), dim=-1).reshape(logits.shape)
     loss = keypoint_map_kl(log_weights, coords)
     loss.backward()
-    assert float(loss) > 5.0
+    assert loss.item() > 5.0
     # view 0's target sits at cell (row 5, column 2): its logit's gradient is about minus its bump weight (0.16) over 4 maps
     assert float(logits.grad[0, 0, 0, 5, 2]) < -0.03
     assert float(logits.grad[0, :, 2].abs().max()) == 0.0
