@@ -79,6 +79,7 @@ class Run:
         self.make_kwargs = make_kwargs or {}
         self.wrap_env = self.algo.wrap_env(cfg)  # every env of the run
         self.wrap_train_env = wrap_train_env  # the training envs only (e.g. demo-state resets)
+        self.train_make_kwargs: dict = {}  # make_env settings of the training envs only (e.g. reward_threshold)
         self.fine_scale = cfg.goal_fine_scale or None
         self.out = Path(out) if out is not None else cfgmod.default_out(cfg)
         self.ckpt = self.out / "checkpoint"
@@ -113,7 +114,8 @@ class Run:
             return self.wrap_train_env(env) if self.wrap_train_env else env
 
         return make_vec_env(self.cfg.env_id, self.cfg.num_envs, self.kind, seed=seed, wrap=wrap, ignore_terminations=True,
-                            fine_scale=self.fine_scale, **cfgmod.env_kwargs(self.cfg), **self.make_kwargs)
+                            fine_scale=self.fine_scale, **cfgmod.env_kwargs(self.cfg),
+                            **{**self.make_kwargs, **self.train_make_kwargs})
 
     # ---- files
     def prepare(self) -> Optional[str]:

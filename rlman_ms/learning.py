@@ -119,10 +119,15 @@ class GoalEnvWrapper(_SingleEnv):
     Dict(observation, achieved_goal, desired_goal) and compute_reward (see the module doc).
 
     fine_scale (metres, None for none): the observation also gets tanh(offset / fine_scale) of
-    each FINE_OBS_KEYS offset it holds, so the networks resolve the 4 mm grasp range."""
+    each FINE_OBS_KEYS offset it holds, so the networks resolve the 4 mm grasp range.
+
+    reward_threshold (metres, None: the task's success_threshold): the goal distance the reward
+    counts as reached. A tighter one than the task's is a training device: the learner then
+    aims inside the success radius with a margin, while info["success"] (what tests judge) stays
+    the task's; the step reward is then compute_reward of the goals instead of the env's."""
 
     def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = FINE_SCALE,
-                 fail_ends_episode: bool = False):
+                 fail_ends_episode: bool = False, reward_threshold: Optional[float] = None):
         super().__init__(env, ignore_terminations, fail_ends_episode)
         u = env.unwrapped
         if u.obs_mode != "state_dict":
@@ -130,7 +135,12 @@ class GoalEnvWrapper(_SingleEnv):
         if fine_scale is not None and not fine_scale > 0:
             raise ValueError(f"fine_scale must be positive metres or None, got {fine_scale}")
         self.fine_scale = fine_scale
-        self.distance_threshold = float(u.success_threshold)
+        task_threshold = float(u.success_threshold)
+        if reward_threshold is not None and not 0.0 < reward_threshold <= task_threshold:
+            raise ValueError(f"reward_threshold must lie in (0, {task_threshold}] m (the task's success_threshold), "
+                             f"got {reward_threshold}")
+        self.distance_threshold = task_threshold if reward_threshold is None else float(reward_threshold)
+        self.own_reward = self.distance_threshold != task_threshold  # the env's sparse reward uses the task's
         info = u.get_info()
         self.condition_names = tuple(u.goal_conditions(info))
         tol = u.GOAL_DIRECTION_TOLERANCE_DEG
@@ -184,6 +194,8 @@ class GoalEnvWrapper(_SingleEnv):
         raw, reward, terminated, truncated, info = self.env.step(action)
         obs = self._goal_obs(raw, info)
         term, trunc = self._flags(terminated, truncated, info)
+        if self.own_reward:
+            reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"])
         return obs, float(_scalar(reward)), term, trunc, _unbatch_info(info)
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
@@ -369,9 +381,9 @@ def _state_len(states) -> int:
 
 def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
              render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = FINE_SCALE,
-             fail_ends_episode: bool = False, **env_kwargs) -> gym.Env:
+             fail_ends_episode: bool = False, reward_threshold: Optional[float] = None, **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
-    reward_mode, randomization, volume, grasp_mode, ... fine_scale: GoalEnvWrapper's;
+    reward_mode, randomization, volume, grasp_mode, ... fine_scale, reward_threshold: GoalEnvWrapper's;
     fail_ends_episode: with ignore_terminations, a fail still ends the episode (_SingleEnv._flags)."""
     if kind not in KINDS:
         raise ValueError(f"unknown env kind {kind!r}; expected one of {KINDS}")
@@ -384,7 +396,9 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         env_kwargs.setdefault("render_backend", "none")  # no Vulkan device needed for state-only work
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
     if kind == "goal":
-        env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode)
+        env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode, reward_threshold)
+    elif reward_threshold is not None:
+        raise ValueError(f"reward_threshold is a goal env's (kind='goal'), not kind={kind!r}'s")
     elif kind == "image":
         # one grey channel per sensor camera: the endoscope alone unless the task was made with more
         env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size, camera=None), ignore_terminations, fail_ends_episode)

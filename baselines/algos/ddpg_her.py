@@ -53,6 +53,9 @@ PARAMS = {
     "curriculum_final_prob": Param(None, FLOAT + NONE, "curriculum: share of demo-state starts once every start is a demo's "
                                    "initial state (the forward stage; default: demo_reset_prob)", check=probability),
     "fail_ends_episode": Param(False, BOOL, "end training episodes at the first fail, valued as an absorbing failure"),
+    "reward_threshold": Param(None, FLOAT + NONE, "metres: the goal distance the training reward (and HER's relabelled "
+                              "goals) counts as reached (default: the task's success radius); tests judge at the task's",
+                              check=positive),
     "binary_jaw": Param(False, BOOL, "the jaw action as a switch, in training and tests: below 0 closes fully, else opens (BinaryJawActions)"),
     "bc_pretrain_steps": Param(0, INT, "BC (actor) and TD (critic) updates on the demos before the first env step", check=non_negative),
     "n_sampled_goal": Param(4, INT, "HER: relabelled goals per transition", check=positive),
@@ -228,7 +231,7 @@ def load(path, venv, cfg):
 
 def demo_buffer(path, run, venv, n_sampled_goal: int) -> HerReplayBuffer:
     """A HER buffer holding the demonstrations, re-run in a goal env of the training settings."""
-    probe = run.make_one()
+    probe = run.make_one(**run.train_make_kwargs)  # the demo rewards as the training envs give them
     mode = probe.unwrapped.control_mode
     with load_trajectories(path, env_id=run.cfg.env_id) as traj:
         file_mode = traj.control_mode
@@ -262,6 +265,8 @@ def train(run) -> dict:
         run.wrap_train_env = lambda env: DemoStateResets(env, demos, cfg.demo_reset_prob)
     if cfg.fail_ends_episode:
         run.make_kwargs = dict(fail_ends_episode=True)
+    if cfg.reward_threshold is not None:  # the training envs and the demo buffer; tests keep the task's
+        run.train_make_kwargs = dict(reward_threshold=cfg.reward_threshold)
 
     def build(venv):
         n_act = venv.action_space.shape[0]
