@@ -197,6 +197,7 @@ def test_ddpg_her_with_demos_pretraining_and_fails(tmp_path, pick_demos, capsys)
     (dict(algo="ppo", env_id="RlmanReachRail-v1", batch_size=5000), "batch_size 5000 exceeds a rollout"),
     (dict(algo="sac", env_id="RlmanReachRail-v1", her=True, reward_mode="dense"), "her: HER relabels the sparse reward"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", q_filter=False), "q_filter: needs demos"),
+    (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", reward_threshold=-0.002), r"reward_threshold: -0.002 must be > 0"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", demo_reset_prob=0.5), "demo_reset_prob: needs demos"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", demos="demos/nothing.h5"), "demos: no such file"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", demos="demos/RlmanPickRail-v1/scripted/trajectory.h5",

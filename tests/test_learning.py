@@ -360,3 +360,41 @@ def test_keypoint_encoder_timing_covers_both_map_sizes():
     rows = time_keypoint_updates(batch=4, repeats=1)
     assert [(r["map_stride"], r["maps"]) for r in rows] == [(1, (32, 32)), (2, (16, 16))]
     assert all(r["update_ms"] > 0 and r["frame_ms"] > 0 for r in rows)
+
+
+def test_reward_threshold_tightens_the_reward_not_success():
+    """A training reward radius inside the task's: the reward (of steps and of relabelled goals)
+    counts a goal only within it, while info["success"], what tests judge, keeps the task's 3 mm."""
+    tight = 0.0005  # the expert places within 0.1 mm; it passes through 0.5-3 mm on the way
+    env = make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse", ignore_terminations=True, reward_threshold=tight)
+    assert env.unwrapped.success_threshold == pytest.approx(0.003)
+    expert = make_expert("RlmanPickPlaceRail-v1")
+    rewards, successes, dists = [], [], []
+    for seed in range(2):
+        env.reset(seed=seed)
+        trunc = False
+        while not trunc:
+            obs, r, _, trunc, info = env.step(expert(env).cpu().numpy()[0])
+            rewards.append(r)
+            successes.append(bool(info["success"]))
+            dists.append(float(env.goal_distance(obs["achieved_goal"], obs["desired_goal"])))
+    rewards, successes, dists = np.array(rewards), np.array(successes), np.array(dists)
+    assert (rewards == 0).sum() >= 5
+    assert np.all(successes[rewards == 0]) and np.all(dists[rewards == 0] < tight)
+    assert np.all(rewards[successes & (dists < tight)] == 0)
+    band = successes & (dists >= tight)  # the task's success, short of the training radius
+    assert band.any() and np.all(rewards[band] == -1)
+    # relabelled goals: 1 mm off is a success of the task's radius, not of the training one
+    obs, _ = env.reset(seed=0)
+    near = obs["desired_goal"].copy()
+    near[0] += 0.001
+    loose = make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse")
+    loose.reset(seed=0)
+    assert env.compute_reward(near, obs["desired_goal"]) == -1 and loose.compute_reward(near, obs["desired_goal"]) == 0
+    for bad in (0.0, 0.004):
+        with pytest.raises(ValueError, match=r"reward_threshold must lie in \(0, 0.003\]"):
+            make_env("RlmanPickPlaceRail-v1", "goal", reward_threshold=bad)
+    with pytest.raises(ValueError, match="reward_threshold is a goal env's"):
+        make_env("RlmanPickPlaceRail-v1", "state", reward_threshold=tight)
+    env.close()
+    loose.close()

@@ -253,7 +253,9 @@ def demo_buffer(path, run, venv, n_sampled_goal: int) -> HerReplayBuffer:
     return buf
 
 
-def train(run) -> dict:
+def configure_envs(run) -> None:
+    """The run's env settings: demo-state starts and a tighter reward radius for the training
+    envs, fails ending episodes in all of them."""
     cfg = run.cfg
     demos = repo_path(cfg.demos)
     if cfg.demo_curriculum:
@@ -267,6 +269,12 @@ def train(run) -> dict:
         run.make_kwargs = dict(fail_ends_episode=True)
     if cfg.reward_threshold is not None:  # the training envs and the demo buffer; tests keep the task's
         run.train_make_kwargs = dict(reward_threshold=cfg.reward_threshold)
+
+
+def train(run) -> dict:
+    cfg = run.cfg
+    demos = repo_path(cfg.demos)
+    configure_envs(run)
 
     def build(venv):
         n_act = venv.action_space.shape[0]
