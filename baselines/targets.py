@@ -110,9 +110,9 @@ def shortfalls(target: dict, s: dict) -> list[str]:
     if "success" in target and s["iqm"] < target["success"] - 1e-9:
         out.append(f"IQM {s['iqm']:.2f} < {target['success']:.2f}, missed by {target['success'] - s['iqm']:.2f}")
     if "max_fail" in target and s["fail"] > target["max_fail"] + 1e-9:
-        out.append(f"fail rate {s['fail']:.2f} > {target['max_fail']:.2f}")
+        out.append(f"fail rate {s['fail']:.2f} > {target['max_fail']:.2f}, missed by {s['fail'] - target['max_fail']:.2f}")
     if "max_gap" in target and s.get("gap") is not None and s["gap"] > target["max_gap"] + 1e-9:
-        out.append(f"gap {s['gap']:.2f} > {target['max_gap']:.2f}")
+        out.append(f"gap {s['gap']:.2f} > {target['max_gap']:.2f}, missed by {s['gap'] - target['max_gap']:.2f}")
     return out
 
 

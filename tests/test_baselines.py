@@ -528,7 +528,7 @@ def test_targets_judge_the_best_row_with_the_seeds_within_the_budget(tmp_path):
     v = targets.judge(t, [short, _target_row("good", 4, 0.96)], stats, 4)
     assert (v["status"], v["row"]["cfg"].label) == ("met", "good")
     v = targets.judge(t, [_target_row("crashes", 4, 0.97, fail=0.2)], stats, 4)
-    assert (v["status"], v["why"]) == ("missed", ["fail rate 0.20 > 0.05"])
+    assert (v["status"], v["why"]) == ("missed", ["fail rate 0.20 > 0.05, missed by 0.15"])
     v = targets.judge(t, [few_seeds, slow], stats, 4)
     assert (v["status"], v["row"]["cfg"].label, v["why"]) == ("no row", "slow", ["300 min a run > 120"])
     assert targets.judge(t, [few_seeds], stats, 4)["why"] == ["2 of 4 seeds"]
@@ -540,7 +540,7 @@ def test_targets_judge_the_best_row_with_the_seeds_within_the_budget(tmp_path):
     split = dict(t, preset="E2", volume="train", eval_volume="test", max_gap=0.05)
     rows = [_target_row("full", 4, 1.0, preset="E2"), _target_row("split", 4, 0.97, gap=0.08, preset="E2", volume="train", eval_volume="test")]
     v = targets.judge(split, rows, stats, 4)
-    assert (v["row"]["cfg"].label, v["why"]) == ("split", ["gap 0.08 > 0.05"])
+    assert (v["row"]["cfg"].label, v["why"]) == ("split", ["gap 0.08 > 0.05, missed by 0.03"])
 
 
 def test_every_committed_target_covers_a_committed_config(tmp_path):
