@@ -387,6 +387,8 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
     fail_ends_episode: with ignore_terminations, a fail still ends the episode (_SingleEnv._flags)."""
     if kind not in KINDS:
         raise ValueError(f"unknown env kind {kind!r}; expected one of {KINDS}")
+    if reward_threshold is not None and kind != "goal":  # refused before an env is built
+        raise ValueError(f"reward_threshold is a goal env's (kind='goal'), not kind={kind!r}'s")
     for key in ("obs_mode", "num_envs", "sim_backend"):
         if key in env_kwargs and env_kwargs[key] is not None:
             raise ValueError(f"make_env sets {key} itself (kind={kind!r}); do not pass it")
@@ -397,8 +399,6 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
     if kind == "goal":
         env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode, reward_threshold)
-    elif reward_threshold is not None:
-        raise ValueError(f"reward_threshold is a goal env's (kind='goal'), not kind={kind!r}'s")
     elif kind == "image":
         # one grey channel per sensor camera: the endoscope alone unless the task was made with more
         env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size, camera=None), ignore_terminations, fail_ends_episode)
