@@ -159,7 +159,7 @@ class DDPGDemo(TD3):
         train the actor by behaviour cloning on the demo transitions as recorded (no relabelled
         goals) and the critic on their TD targets (HER-relabelled), so RL starts from the
         demonstrator's policy and a critic that values it. After 5000 such updates the kidney
-        policy met the goal at some step of 3 of 20 test episodes and of none after the first
+        policy met the goal at some step in 3 of 20 test episodes, and in none after the first
         epoch of RL; the obstacle policy met it in none (results/archive/attempts/*_bcpretrain5k_seed0)."""
         buf, norm = self.demo_buffer, self._vec_normalize_env
         if norm is not None and norm.norm_obs:  # goal observations: a normaliser per normalised key
