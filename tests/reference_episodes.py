@@ -4,6 +4,14 @@ the stored one, so a change that is meant to leave episodes alone (a faster step
 to do so. Rewrite the file only when episodes are meant to change:
 
     python tests/reference_episodes.py --write
+
+PhysX on the CPU is deterministic on one machine but not bit-identical across CPU families: on an
+AVX-512 Xeon (with AMX) the contact-rich episodes (the kidney, the obstacles) part from those
+recorded on the first CI machine by up to 2 cm after a few dozen steps, with the same packages and
+whatever torch's CPU dispatch. So a machine of another family stores its own recording beside the
+first (``--add NAME``: data/reference_episodes_NAME.npz) and the test accepts a fresh recording
+that matches any stored one; a code change that alters episodes matches none. ``--write``
+rewrites the first and deletes the others, which then have to be recorded again on their machines.
 """
 from __future__ import annotations
 
@@ -19,6 +27,11 @@ import rlman_ms
 from rlman_ms.experts import make_expert
 
 PATH = Path(__file__).parent / "data" / "reference_episodes.npz"
+
+
+def stored_paths() -> list[Path]:
+    """The first recording, then those of other CPU families (see the module doc)."""
+    return [PATH] + sorted(PATH.parent.glob(PATH.stem + "_*.npz"))
 SEEDS = (0, 1, 2)
 
 
@@ -54,16 +67,24 @@ def record_all() -> dict[str, np.ndarray]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--write", action="store_true", help=f"(re)write {PATH}")
+    parser.add_argument("--write", action="store_true", help=f"(re)write {PATH} and delete the other CPU families' recordings")
+    parser.add_argument("--add", metavar="NAME", help="store this machine's recording beside the first, for another CPU family")
     args = parser.parse_args(argv)
-    if not args.write:
-        parser.error("pass --write to replace the stored reference")
+    if args.write == bool(args.add):
+        parser.error("pass --write (episodes are meant to change) or --add NAME (another CPU family)")
+    if args.add and not args.add.replace("-", "").isalnum():
+        parser.error(f"--add {args.add!r}: use letters, digits and '-'")
+    target = PATH if args.write else PATH.with_name(f"{PATH.stem}_{args.add}.npz")
     data = record_all()
-    PATH.parent.mkdir(parents=True, exist_ok=True)
-    tmp = PATH.with_suffix(".tmp.npz")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, **data)
-    tmp.replace(PATH)
-    print(f"wrote {PATH} ({PATH.stat().st_size / 1e3:.0f} kB, {len(data)} arrays)")
+    tmp.replace(target)
+    if args.write:
+        for other in stored_paths()[1:]:
+            other.unlink()
+            print(f"deleted {other}: record it again on its machine (--add)")
+    print(f"wrote {target} ({target.stat().st_size / 1e3:.0f} kB, {len(data)} arrays)")
     return 0
 
 
