@@ -5,10 +5,10 @@ to do so. Rewrite the file only when episodes are meant to change:
 
     python tests/reference_episodes.py --write
 
-PhysX on the CPU is deterministic on one machine but not bit-identical across CPU families: on an
+The CPU simulation is deterministic on one machine but not bit-identical across CPU families: on an
 AVX-512 Xeon (with AMX) the contact-rich episodes (the kidney, the obstacles) part from those
-recorded on the first CI machine by up to 2 cm after a few dozen steps, with the same packages and
-whatever torch's CPU dispatch. So a machine of another family stores its own recording beside the
+recorded on the first CI machine (by up to 0.02 in the state vector), with the same packages and
+whatever torch's CPU dispatch (docs/reliability.md, Determinism). So a machine of another family stores its own recording beside the
 first (``--add NAME``: data/reference_episodes_NAME.npz) and the test accepts a fresh recording
 that matches any stored one; a code change that alters episodes matches none. ``--write``
 rewrites the first and deletes the others, which then have to be recorded again on their machines.
