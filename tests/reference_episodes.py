@@ -31,7 +31,8 @@ PATH = Path(__file__).parent / "data" / "reference_episodes.npz"
 
 def stored_paths() -> list[Path]:
     """The first recording, then those of other CPU families (see the module doc)."""
-    return [PATH] + sorted(PATH.parent.glob(PATH.stem + "_*.npz"))
+    # not a half-written .tmp.npz that a killed --add left behind
+    return [PATH] + sorted(p for p in PATH.parent.glob(PATH.stem + "_*.npz") if not p.name.endswith(".tmp.npz"))
 SEEDS = (0, 1, 2)
 
 
