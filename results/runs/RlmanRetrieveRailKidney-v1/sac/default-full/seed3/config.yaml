@@ -1,0 +1,42 @@
+algo: sac
+env_id: RlmanRetrieveRailKidney-v1
+label: sac
+description: SAC on the state vector, normalised dense reward, at the task's budget
+seeds:
+- 0
+- 1
+- 2
+- 3
+total_steps: 300000
+num_envs: 1
+obs_mode: state
+control_mode: null
+reward_mode: normalized_dense
+randomization: null
+volume: full
+eval_volume: full
+grasp_mode: null
+views: endoscope
+demos: null
+epoch_episodes: 50
+eval_episodes: 20
+final_eval_episodes: 100
+goal_fine_scale: 0.01
+continue_from_label: null
+report: true
+her: false
+lr: 0.001
+batch_size: 256
+gamma: 0.95
+tau: 0.05
+learning_starts: 1000
+train_freq: 10
+gradient_steps: 4
+n_sampled_goal: 4
+net_arch:
+- 256
+- 256
+- 256
+threads: 1
+seed: 3
+config_file: baselines/configs/RlmanRetrieveRailKidney-v1/sac.yaml
