@@ -8,10 +8,11 @@ to do so. Rewrite the file only when episodes are meant to change:
 The CPU simulation is deterministic on one machine but not bit-identical across CPU families: on an
 AVX-512 Xeon (with AMX) the contact-rich episodes (the kidney, the obstacles) part from those
 recorded on the first CI machine (by up to 0.02 in the state vector), with the same packages and
-whatever torch's CPU dispatch (docs/reliability.md, Determinism). So a machine of another family stores its own recording beside the
-first (``--add NAME``: data/reference_episodes_NAME.npz) and the test accepts a fresh recording
-that matches any stored one; a code change that alters episodes matches none. ``--write``
-rewrites the first and deletes the others, which then have to be recorded again on their machines.
+whatever torch's CPU dispatch (docs/reliability.md, Determinism). So a machine of another family
+stores its own recording beside the first (``--add NAME``: data/reference_episodes_NAME.npz) and
+the test accepts a fresh recording that matches any stored one; a code change that alters
+episodes matches none. ``--write`` rewrites the first and deletes the others, which then have to
+be recorded again on their machines.
 """
 from __future__ import annotations
 
@@ -27,13 +28,13 @@ import rlman_ms
 from rlman_ms.experts import make_expert
 
 PATH = Path(__file__).parent / "data" / "reference_episodes.npz"
+SEEDS = (0, 1, 2)
 
 
 def stored_paths() -> list[Path]:
     """The first recording, then those of other CPU families (see the module doc)."""
     # not a half-written .tmp.npz that a killed --add left behind
     return [PATH] + sorted(p for p in PATH.parent.glob(PATH.stem + "_*.npz") if not p.name.endswith(".tmp.npz"))
-SEEDS = (0, 1, 2)
 
 
 def record(env_id: str, seeds=SEEDS) -> dict[str, np.ndarray]:

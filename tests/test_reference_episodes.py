@@ -42,5 +42,8 @@ def test_a_changed_episode_matches_no_recording(references):
     changed = {k: v.copy() for k, v in now.items()}
     changed["0/obs"][-1] += 1e-3  # the last observation, a millimetre off
     seed0 = [{k: v for k, v in stored.items() if k.startswith(f"{env_id}/0/")} for stored in references.values()]
-    assert any(mismatch(now, stored, env_id) is None for stored in seed0)
-    assert all("0/obs" in (mismatch(changed, stored, env_id) or "") for stored in seed0)
+    matching = [stored for stored in seed0 if mismatch(now, stored, env_id) is None]
+    assert matching
+    assert all(mismatch(changed, stored, env_id) is not None for stored in seed0)
+    # against the recordings this machine matches, the difference found is the one made
+    assert all("0/obs" in mismatch(changed, stored, env_id) for stored in matching)
