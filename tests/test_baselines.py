@@ -804,6 +804,30 @@ def test_ddpg_values_a_fail_as_an_absorbing_failure():
     assert torch.allclose(target, torch.tensor([[-10.8], [-50.0], [0.0], [-50.0]]))  # clipped to [-50, 0]
 
 
+def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):
+    """td3: true (the kidney's curriculum_forward_td3 row): two critics, a delayed actor, target
+    smoothing, and a TD target taken from the lower of the two target critics."""
+    from baselines.algos.ddpg_her import DDPGDemo
+
+    out = tmp_path / "td3"
+    train(write_config(tmp_path, algo="ddpg_her", env_id="RlmanReachTarget-v1", learning_starts=100, td3=True), out,
+          "total_steps=300")
+    check_outputs(out, 300)
+    _, model, _ = load_run(out)
+    assert model.policy_delay == 2 and model.target_noise_clip == 0.5 and model.target_policy_noise == 0.2
+    assert len(model.critic.q_networks) == 2 and len(model.critic_target.q_networks) == 2
+    obs = {k: torch.as_tensor(np.stack([space.sample() for _ in range(3)])) for k, space in model.observation_space.spaces.items()}
+    actions = torch.zeros(3, model.action_space.shape[0])
+    q1, q2 = model.critic(obs, actions)
+    assert not torch.allclose(q1, q2)  # two critics, not one twice
+    low, high = torch.tensor([[-3.0], [-7.0], [-1.0]]), torch.tensor([[-2.0], [-4.0], [-0.5]])
+    monkeypatch.setattr(model, "critic_target", lambda o, a: (high, low) if o is obs else None)
+    seen = {}
+    monkeypatch.setattr(DDPGDemo, "td_target", staticmethod(lambda r, d, next_q, g: seen.setdefault("next_q", next_q) + r))
+    model._critic_step(obs, obs, actions, torch.zeros(3, 1), torch.zeros(3, 1))
+    assert torch.equal(seen["next_q"], low)
+
+
 def test_q_filter_gates_the_bc_loss_unless_turned_off():
     from baselines.algos.ddpg_her import DDPGDemo
 
