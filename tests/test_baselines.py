@@ -805,7 +805,7 @@ def test_ddpg_values_a_fail_as_an_absorbing_failure():
 
 
 def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):
-    """td3: true (the kidney's curriculum_forward_td3 row): two critics, a delayed actor, target
+    """td3: true (tried on the kidney, results/archive/README.md): two critics, a delayed actor, target
     smoothing, and a TD target taken from the lower of the two target critics."""
     from baselines.algos.ddpg_her import DDPGDemo
 
