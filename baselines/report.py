@@ -168,17 +168,22 @@ def plot_presets(env_id: str, rows: list[dict], out: Path, draw: bool = True):
     if env_id != "RlmanPickPlaceRail-v1" or not split or not draw:
         return path if env_id == "RlmanPickPlaceRail-v1" and split else None
     split.sort(key=lambda r: r["preset"])
-    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    fig, ax = plt.subplots(figsize=(max(6.4, 0.72 * len(split) + 1.0), 3.6))
     x = np.arange(len(split))
     for i, vol in enumerate(("train", "test")):
         vals = [[run["summary"]["final"][vol]["success_at_end"] for run in r["runs"]] for r in split]
         ax.bar(x + (i - 0.5) * 0.38, [np.mean(v) for v in vals], 0.38, yerr=[np.std(v) for v in vals], capsize=3,
                label=f"tested on {vol}")
-    ax.set_xticks(x, [f"{r['preset']}\n{stats(r)['env_steps'] // 1000}k, n={len(r['runs'])}" for r in split], fontsize=8)
+    def tick(r):  # one preset may have several rows: the budget and the training reward radius tell them apart
+        radius = getattr(r["cfg"], "reward_threshold", None)
+        return (f"{r['preset']}\n{stats(r)['env_steps'] // 1000}k, n={len(r['runs'])}"
+                + (f"\nr = {radius * 1000:g} mm" if radius else ""))
+    ax.set_xticks(x, [tick(r) for r in split], fontsize=7)
     ax.set(ylabel="success at episode end", ylim=(0, 1.05), title=f"{split[0]['cfg'].env_id}: trained on train, tested on train / test")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
-    fig.tight_layout()
+    fig.text(0.01, 0.01, "mean and std over seeds; r: the training reward radius (otherwise the task's)", fontsize=6)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
     return _save(fig, path)
 
 
