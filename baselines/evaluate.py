@@ -18,6 +18,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
+from stable_baselines3.common.vec_env import VecTransposeImage
 
 from baselines.evaluation import EVAL_SEED_BASE, evaluate, summarise
 from baselines.run import Run, RunError, load_run
@@ -61,6 +64,16 @@ def record_video(predict, run, path: Path, seed: int, strip: Path | None = None)
     return bool(info["success"]) and not bool(info.get("fail", False))
 
 
+def as_model_sees(space):
+    """An env's observation space as SB3 stores it in a model: image spaces channel-first (SB3
+    transposes H x W x C images at training and again in predict()), everything else unchanged."""
+    if isinstance(space, spaces.Dict):
+        return spaces.Dict({key: as_model_sees(sub) for key, sub in space.spaces.items()})
+    if is_image_space(space) and not is_image_space_channels_first(space):
+        return VecTransposeImage.transpose_space(space)
+    return space
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m baselines.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -95,7 +108,7 @@ def evaluate_run(a) -> dict:
         inner = run.wrap_env
         run.wrap_env = lambda env: BinaryJawActions(inner(env) if inner else env)
     probe = run.make_one(cfg.eval_volume)
-    if probe.observation_space != model.observation_space or probe.action_space != model.action_space:
+    if as_model_sees(probe.observation_space) != model.observation_space or probe.action_space != model.action_space:
         raise RunError(f"{cfg.env_id} (these settings) has other observation/action spaces than the model was trained on")
     probe.close()
 

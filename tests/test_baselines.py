@@ -141,6 +141,10 @@ def test_image_dqn_keeps_its_encoder_views_and_aux_parts(tmp_path):
     assert encoder.aux_head.out_features == 9 and model.aux_weight == 10  # 3 regressed parts
     assert (model.aux_pixel_dims, model.aux_pixel_weight) == (8, 0.5)  # 2 views x (target, tool) x (column, row)
     assert model.replay_buffer.aux.shape[-1] == 9 + 8
+    # evaluate reads an image run: SB3 keeps the model's image space channel-first, the env gives H x W x C
+    from baselines.evaluate import main as evaluate
+    ev = evaluate([str(out), "--episodes", "1", "--video", "0", "--out", str(tmp_path / "ev")])
+    assert ev["eval_episodes"] == 1 and ev["env_id"] == "RlmanReachTarget-v1"
 
 
 def test_image_dagger_and_ppo(tmp_path):
