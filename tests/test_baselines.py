@@ -188,6 +188,31 @@ def test_ddpg_her_with_demos_pretraining_and_fails(tmp_path, pick_demos, capsys)
     check_outputs(out, 300)
 
 
+def test_kidney_curriculum_on_demos_held_to_the_horizon(tmp_path, capsys):
+    """The kidney's _horizon row, shortened and on one demo of its kind (generated here, not the
+    shipped 50, to keep the conversion short): the demo buffer holds the whole 200-step demo, its
+    end in success, and the curriculum's first starts have the rail seated on its goal."""
+    from rlman_ms.learning import ReverseCurriculumResets, make_env
+
+    config = CONFIGS / "RlmanRetrieveRailKidney-v1" / "ddpg_her_demos_curriculum_forward_stable_horizon.yaml"
+    cfg = cfgmod.load(config)
+    assert cfg.demos == "demos/RlmanRetrieveRailKidney-v1/scripted_horizon/trajectory.h5" and cfg.demo_curriculum
+    demos = tmp_path / "demos" / "trajectory.h5"
+    assert generate("RlmanRetrieveRailKidney-v1", 1, demos.parent, seed=0, hold_to_horizon=True)["kept"] == 1
+    out = tmp_path / "run"
+    train(config, out, "total_steps=300", "learning_starts=201", f"demos={demos}")  # after a first 200-step episode
+    # the whole demo, converted to the run's pd_ee_delta_pose (the replay tool splits its larger steps)
+    buffered = re.search(r"demo buffer: 1 episodes, (\d+) transitions, 1 end in success", capsys.readouterr().out)
+    assert buffered and int(buffered.group(1)) >= 200
+    check_outputs(out, 300, episode_steps=200)
+    env = make_env("RlmanRetrieveRailKidney-v1", "goal")
+    cur = ReverseCurriculumResets(env, demos, prob=1.0, step=cfg.curriculum_step)
+    for seed in range(3):
+        _, info = cur.reset(seed=seed)
+        assert cur.from_demo and info["success"]  # a start in the held part: the rail already on its goal
+    env.close()
+
+
 # ------------------------------------------------------------------ configs
 @pytest.mark.parametrize("settings,message", [
     (dict(algo="ppo", env_id="RlmanReachRail-v1", lr_typo=1), r"unknown keys \['lr_typo'\] for algo 'ppo'; valid keys"),

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import h5py
 import numpy as np
 import pytest
@@ -47,6 +48,40 @@ def test_regenerating_from_seeds_gives_the_same_actions(demo, tmp_path):
     with h5py.File(demo) as a, h5py.File(tmp_path / "trajectory.h5") as b:
         for k in a.keys():
             assert np.array_equal(a[k]["actions"][()], b[k]["actions"][()])
+
+
+def test_hold_to_horizon_demos_run_to_the_step_limit_and_keep_the_goal(tmp_path):
+    """--hold-to-horizon: the expert steps on past its first success to the task's step limit, and
+    the kidney expert keeps the seated rail on its goal to the end (the demos of holding it)."""
+    env_id = "RlmanRetrieveRailKidney-v1"
+    limit = gym.spec(env_id).max_episode_steps
+    res = generate(env_id, 1, tmp_path, seed=0, hold_to_horizon=True)
+    assert res["kept"] == 1
+    meta = json.loads((tmp_path / "trajectory.json").read_text())
+    assert meta["source_desc"].endswith("stepped on to the step limit")
+    with h5py.File(tmp_path / "trajectory.h5") as f:
+        success = f["traj_0"]["success"][()]
+        assert f["traj_0"]["actions"].shape[0] == limit
+    first = int(np.argmax(success))
+    assert 0 < first < limit - 100  # reached well before the limit ...
+    assert success[first:].all()  # ... and held from then on
+    # without the flag the same seed ends 3 steps after its first success
+    short = generate(env_id, 1, tmp_path / "short", seed=0)
+    assert short["kept"] == 1
+    with h5py.File(tmp_path / "short" / "trajectory.h5") as f:
+        assert f["traj_0"]["actions"].shape[0] == first + 4
+
+
+def test_shipped_horizon_demos_hold_the_goal_to_the_step_limit():
+    shipped = ROOT / "demos" / "RlmanRetrieveRailKidney-v1" / "scripted_horizon" / "trajectory.h5"
+    if not shipped.exists():
+        pytest.skip("no shipped horizon demos in this checkout")
+    limit = gym.spec("RlmanRetrieveRailKidney-v1").max_episode_steps
+    with h5py.File(shipped) as f:
+        assert len(f.keys()) == 50
+        for name in f:
+            success = f[name]["success"][()]
+            assert success.shape[0] == limit and success[-1] and success[np.argmax(success):].all(), name
 
 
 def test_shipped_demos_regenerate():

@@ -6,6 +6,11 @@ Runs the task's scripted expert in pd_joint_pos (the expert plans in the task's 
 control mode; its steps become the joint targets of the same IK), records with ManiSkill's
 RecordEpisode with env states, keeps successful episodes only (seeds from --seed upwards, each
 episode's seed in the json), and writes demos/<env-id>/scripted/trajectory.h5 + .json.
+
+An episode ends a few steps after the goal is first met; with --hold-to-horizon the expert
+steps on to the task's step limit and an episode is kept only if the goal still holds at its
+last step: demos that show holding the goal as well as reaching it, as a test episode judges it
+at its last step (docs/learning.md).
 """
 from __future__ import annotations
 
@@ -40,11 +45,12 @@ def env_kwargs_for(env_id: str, randomization=None, volume="full", grasp_mode=No
 
 
 def generate(env_id: str, num_episodes: int, out_dir: Path, randomization=None, volume="full", grasp_mode=None,
-             save_video=False, seed=0, max_attempts=None, overwrite=False) -> dict:
+             save_video=False, seed=0, max_attempts=None, overwrite=False, hold_to_horizon=False) -> dict:
     """Record num_episodes successful expert episodes into out_dir/trajectory.{h5,json}. The
     files are written in a staging folder and moved into place only when complete, so an
     interrupted run leaves what was there intact; an existing trajectory is replaced only with
-    overwrite=True (FileExistsError otherwise)."""
+    overwrite=True (FileExistsError otherwise). hold_to_horizon=True records every episode to the
+    task's step limit and keeps those whose goal is still met at the last step."""
     if env_id not in rlman_ms.ENV_IDS:
         raise ValueError(f"unknown env id {env_id!r}: rlman_ms envs are {list(rlman_ms.ENV_IDS)}")
     if not isinstance(num_episodes, int) or isinstance(num_episodes, bool) or num_episodes < 1:
@@ -55,7 +61,7 @@ def generate(env_id: str, num_episodes: int, out_dir: Path, randomization=None, 
     if existing and not overwrite:
         raise FileExistsError(f"{existing[0]} exists; pass overwrite=True (--overwrite) to replace it")
     with staging_dir(out_dir) as tmp:
-        result = _record(env_id, kwargs, num_episodes, tmp, save_video, seed, max_attempts)
+        result = _record(env_id, kwargs, num_episodes, tmp, save_video, seed, max_attempts, hold_to_horizon)
         if result["kept"] == 0:
             raise RuntimeError(f"{env_id}: the expert succeeded in none of {result['tried']} episodes; nothing written")
         _mark_env_id(tmp / "trajectory.json")
@@ -67,7 +73,7 @@ def generate(env_id: str, num_episodes: int, out_dir: Path, randomization=None, 
     return result
 
 
-def _record(env_id, kwargs: dict, num_episodes, out_dir: Path, save_video, seed, max_attempts) -> dict:
+def _record(env_id, kwargs: dict, num_episodes, out_dir: Path, save_video, seed, max_attempts, hold_to_horizon=False) -> dict:
     from mani_skill.utils.wrappers.record import RecordEpisode
 
     # (the renderer stays on, so the replay tool can convert these files to rgb observations)
@@ -76,7 +82,8 @@ def _record(env_id, kwargs: dict, num_episodes, out_dir: Path, save_video, seed,
     env = RecordEpisode(env, output_dir=str(out_dir), trajectory_name="trajectory", save_trajectory=True,
                         save_video=save_video, save_on_reset=False, record_reward=True, video_fps=20,
                         max_steps_per_video=max_steps, source_type="scripted",
-                        source_desc=f"rlman_ms.experts scripted expert for {env_id}")
+                        source_desc=f"rlman_ms.experts scripted expert for {env_id}"
+                                    + (", stepped on to the step limit" if hold_to_horizon else ""))
     expert = make_expert(env_id)
     max_attempts = max_attempts or 4 * num_episodes
     kept, tried, failed_seeds = 0, 0, []
@@ -92,7 +99,8 @@ def _record(env_id, kwargs: dict, num_episodes, out_dir: Path, save_video, seed,
                 after_success += 1
             # A few steps past the first success let the expert settle well inside the success
             # region, so replays (which judge the last step) do not hinge on a borderline step.
-            if after_success > SETTLE_STEPS or bool(trunc.any()) or (bool(term.any()) and not bool(info["success"][0])):
+            if (after_success > SETTLE_STEPS and not hold_to_horizon) or bool(trunc.any()) \
+                    or (bool(term.any()) and not bool(info["success"][0])):
                 break
         ok = bool(info["success"][0])
         env.flush_trajectory(save=ok)
@@ -129,6 +137,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="first episode seed")
     parser.add_argument("--out", default=None, help="output folder (default demos/<env-id>/scripted)")
     parser.add_argument("--overwrite", action="store_true", help="replace a trajectory already in the output folder")
+    parser.add_argument("--hold-to-horizon", action="store_true",
+                        help="step the expert on to the task's step limit; keep episodes whose goal holds at the last step")
     args = parser.parse_args(argv)
     if args.num_episodes < 1:
         parser.error(f"--num-episodes must be at least 1, got {args.num_episodes}")
@@ -136,7 +146,7 @@ def main(argv=None) -> int:
     out = Path(args.out) if args.out else Path("demos") / args.env_id / "scripted"
     try:
         result = generate(args.env_id, args.num_episodes, out, rand, args.volume, args.grasp_mode, args.save_video,
-                          args.seed, overwrite=args.overwrite)
+                          args.seed, overwrite=args.overwrite, hold_to_horizon=args.hold_to_horizon)
     except (FileExistsError, ValueError) as e:
         parser.exit(2, f"{parser.prog}: error: {e}\n")
     print(f"{result['env_id']}: kept {result['kept']} successful episodes of {result['tried']} tried -> {result['path']}")
