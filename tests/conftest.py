@@ -45,6 +45,17 @@ def _renderer_kept_alive():
         yield held
 
 
+@pytest.fixture(scope="session")
+def kidney_horizon_demo(tmp_path_factory):
+    """One kidney demo held to the step limit (seed 0, generate --hold-to-horizon), shared by the
+    demo and the baselines tests (a 200-step expert episode is the slow part)."""
+    from rlman_ms.demos.generate import generate
+
+    out = tmp_path_factory.mktemp("kidney_horizon")
+    assert generate("RlmanRetrieveRailKidney-v1", 1, out, seed=0, hold_to_horizon=True)["kept"] == 1
+    return out / "trajectory.h5"
+
+
 @pytest.fixture(autouse=True)
 def _torch_threads():
     torch.set_num_threads(1)

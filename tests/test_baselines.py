@@ -188,7 +188,7 @@ def test_ddpg_her_with_demos_pretraining_and_fails(tmp_path, pick_demos, capsys)
     check_outputs(out, 300)
 
 
-def test_kidney_curriculum_on_demos_held_to_the_horizon(tmp_path, capsys):
+def test_kidney_curriculum_on_demos_held_to_the_horizon(kidney_horizon_demo, tmp_path, capsys):
     """The kidney's _horizon row, shortened and on one demo of its kind (generated here, not the
     shipped 50, to keep the conversion short): the demo buffer holds the whole 200-step demo, its
     end in success, and the curriculum's first starts have the rail seated on its goal."""
@@ -197,8 +197,7 @@ def test_kidney_curriculum_on_demos_held_to_the_horizon(tmp_path, capsys):
     config = CONFIGS / "RlmanRetrieveRailKidney-v1" / "ddpg_her_demos_curriculum_forward_stable_horizon.yaml"
     cfg = cfgmod.load(config)
     assert cfg.demos == "demos/RlmanRetrieveRailKidney-v1/scripted_horizon/trajectory.h5" and cfg.demo_curriculum
-    demos = tmp_path / "demos" / "trajectory.h5"
-    assert generate("RlmanRetrieveRailKidney-v1", 1, demos.parent, seed=0, hold_to_horizon=True)["kept"] == 1
+    demos = kidney_horizon_demo
     out = tmp_path / "run"
     train(config, out, "total_steps=300", "learning_starts=201", f"demos={demos}")  # after a first 200-step episode
     # the whole demo, converted to the run's pd_ee_delta_pose (the replay tool splits its larger steps)

@@ -50,16 +50,14 @@ def test_regenerating_from_seeds_gives_the_same_actions(demo, tmp_path):
             assert np.array_equal(a[k]["actions"][()], b[k]["actions"][()])
 
 
-def test_hold_to_horizon_demos_run_to_the_step_limit_and_keep_the_goal(tmp_path):
+def test_hold_to_horizon_demos_run_to_the_step_limit_and_keep_the_goal(kidney_horizon_demo, tmp_path):
     """--hold-to-horizon: the expert steps on past its first success to the task's step limit, and
     the kidney expert keeps the seated rail on its goal to the end (the demos of holding it)."""
     env_id = "RlmanRetrieveRailKidney-v1"
     limit = gym.spec(env_id).max_episode_steps
-    res = generate(env_id, 1, tmp_path, seed=0, hold_to_horizon=True)
-    assert res["kept"] == 1
-    meta = json.loads((tmp_path / "trajectory.json").read_text())
-    assert meta["source_desc"].endswith("stepped on to the step limit")
-    with h5py.File(tmp_path / "trajectory.h5") as f:
+    meta = json.loads(kidney_horizon_demo.with_suffix(".json").read_text())
+    assert meta["source_desc"].endswith("stepped on to the step limit") and meta["episodes"][0]["episode_seed"] == 0
+    with h5py.File(kidney_horizon_demo) as f:
         success = f["traj_0"]["success"][()]
         assert f["traj_0"]["actions"].shape[0] == limit
     first = int(np.argmax(success))
