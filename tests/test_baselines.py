@@ -169,16 +169,21 @@ def pick_demos(tmp_path_factory):
 
 def test_ddpg_her_with_demos_pretraining_and_fails(tmp_path, pick_demos, capsys):
     """DDPG+HER with everything on: demo buffer, demo-state resets, BC pretraining, fails ending
-    episodes and the jaw switch (binary_jaw), which sits under the demo resets and the demo loading."""
+    episodes, the jaw switch (binary_jaw), which sits under the demo resets and the demo loading,
+    and the layer-normalised critic, which its target and a loaded model keep (the actor has none)."""
     from baselines.run import Run
     from baselines.wrappers import BinaryJawActions, find_wrapper
 
     out = tmp_path / "ddpg"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickRail-v1", demos=str(pick_demos), learning_starts=100,
-                          demo_reset_prob=0.5, fail_ends_episode=True, bc_pretrain_steps=200, binary_jaw=True)
+                          demo_reset_prob=0.5, fail_ends_episode=True, bc_pretrain_steps=200, binary_jaw=True,
+                          critic_layer_norm=True, net_arch=[64, 64])
     train(config, out, "total_steps=300")
-    loaded, _, _ = load_run(out)
+    loaded, model, _ = load_run(out)
     find_wrapper(Run(loaded, out=out).make_one(), BinaryJawActions)  # in every env of the run, training and tests
+    norms = {part: [m.normalized_shape for m in getattr(model, part).modules() if isinstance(m, torch.nn.LayerNorm)]
+             for part in ("critic", "critic_target", "actor")}
+    assert norms == dict(critic=[(64,), (64,)], critic_target=[(64,), (64,)], actor=[]), norms
     printed = capsys.readouterr().out
     assert "demo buffer: 2 episodes" in printed and "2 end in success" in printed
     # the pretraining fits the demo actions, and the pretrained policy's test is metrics.csv's first row
@@ -197,6 +202,10 @@ def test_kidney_curriculum_on_demos_held_to_the_horizon(kidney_horizon_demo, tmp
     config = CONFIGS / "RlmanRetrieveRailKidney-v1" / "ddpg_her_demos_curriculum_forward_stable_horizon.yaml"
     cfg = cfgmod.load(config)
     assert cfg.demos == "demos/RlmanRetrieveRailKidney-v1/scripted_horizon/trajectory.h5" and cfg.demo_curriculum
+    # its _layernorm row changes the critic only (the LayerNorm itself: the DDPG+HER test above)
+    layernorm = vars(cfgmod.load(config.with_name(config.stem + "_layernorm.yaml")))
+    changed = {k for k in set(layernorm) | set(vars(cfg)) if layernorm.get(k) != vars(cfg).get(k)}
+    assert changed <= {"label", "description", "config_file", "critic_layer_norm"} and layernorm["critic_layer_norm"], changed
     demos = kidney_horizon_demo
     out = tmp_path / "run"
     train(config, out, "total_steps=300", "learning_starts=201", f"demos={demos}")  # after a first 200-step episode

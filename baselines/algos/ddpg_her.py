@@ -6,7 +6,9 @@ With demo_reset_prob a share of the training episodes start from demo states: ra
 with demo_curriculum a reverse curriculum that starts them near the demos' ends and moves the
 starts back as the policy succeeds from them (rlman_ms.learning.ReverseCurriculumResets), and
 with curriculum_final_prob a forward stage on the task's own initial states once it is done.
-td3: TD3 instead of DDPG (twin critics, delayed actor, target smoothing).
+td3: TD3 instead of DDPG (twin critics, delayed actor, target smoothing). critic_layer_norm:
+LayerNorm after each of the critic's hidden layers (RLPD, Ball et al. 2023), which bounds the
+critic's values on actions far from the data it was fitted on.
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
 training control mode with ManiSkill's replay tool first (into <run>/demos/).
@@ -17,6 +19,10 @@ import numpy as np
 import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import TD3, HerReplayBuffer
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.torch_layers import create_mlp
+from stable_baselines3.td3.policies import MultiInputPolicy
+from torch import nn
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import polyak_update
 from tqdm import tqdm
@@ -30,6 +36,7 @@ from rlman_ms.learning import DemoStateResets, ReverseCurriculumResets
 OFF_POLICY = True
 PARAMS = {
     "td3": Param(False, BOOL, "TD3 instead of DDPG: twin critics, delayed actor, target smoothing"),
+    "critic_layer_norm": Param(False, BOOL, "LayerNorm after each hidden layer of the critic (RLPD)"),
     "lr": Param(1e-3, FLOAT, "learning rate", check=positive),
     "batch_size": Param(256, INT, "minibatch size (the agent's own transitions)", check=positive),
     "demo_batch_size": Param(128, INT, "demo transitions added to every minibatch", check=positive),
@@ -90,6 +97,31 @@ def check(cfg) -> list[str]:
 
 def wrap_env(cfg):
     return BinaryJawActions if cfg.binary_jaw else None
+
+
+class LayerNormCritic(ContinuousCritic):
+    """SB3's critic with a LayerNorm between each hidden layer's Linear and its activation. With
+    layer-normalised features the last layer's output is bounded by its weights' norm, so the
+    critic cannot extrapolate to the large values on unvisited actions that the actor then
+    chases; RLPD (Ball et al., ICML 2023) found this what keeps off-policy RL from few demos stable."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        in_dim = self.q_networks[0][0].in_features  # features + action, as the parent built it
+        arch = [m.out_features for m in self.q_networks[0] if isinstance(m, nn.Linear)][:-1]
+        activation = kwargs.get("activation_fn", nn.ReLU)
+        for idx in range(self.n_critics):
+            q_net = nn.Sequential(*create_mlp(in_dim, 1, arch, activation, post_linear_modules=[nn.LayerNorm]))
+            self.add_module(f"qf{idx}", q_net)  # replaces the parent's module of the same name
+            self.q_networks[idx] = q_net
+
+
+class LayerNormCriticPolicy(MultiInputPolicy):
+    """TD3's policy for dict (goal) observations, with LayerNormCritic as its critic."""
+
+    def make_critic(self, features_extractor=None) -> ContinuousCritic:
+        kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return LayerNormCritic(**kwargs).to(self.device)
 
 
 class DDPGDemo(TD3):
@@ -281,7 +313,8 @@ def train(run) -> dict:
         n_act = venv.action_space.shape[0]
         twin = dict(policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5) if cfg.td3 else \
             dict(policy_delay=1, target_policy_noise=0.1, target_noise_clip=0.0)
-        return DDPGDemo("MultiInputPolicy", venv, learning_rate=cfg.lr, batch_size=cfg.batch_size, buffer_size=cfg.total_steps,
+        policy = LayerNormCriticPolicy if cfg.critic_layer_norm else "MultiInputPolicy"
+        return DDPGDemo(policy, venv, learning_rate=cfg.lr, batch_size=cfg.batch_size, buffer_size=cfg.total_steps,
                         learning_starts=cfg.learning_starts, gamma=cfg.gamma, tau=cfg.tau,
                         train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                         action_noise=NormalActionNoise(np.zeros(n_act), cfg.noise * np.ones(n_act)),
