@@ -19,12 +19,12 @@ import numpy as np
 import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import TD3, HerReplayBuffer
+from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import create_mlp
+from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.td3.policies import MultiInputPolicy
 from torch import nn
-from stable_baselines3.common.noise import NormalActionNoise
-from stable_baselines3.common.utils import polyak_update
 from tqdm import tqdm
 
 from baselines.config import BOOL, FLOAT, INT, NONE, STR, Param, non_negative, positive, probability, repo_path
@@ -101,9 +101,10 @@ def wrap_env(cfg):
 
 class LayerNormCritic(ContinuousCritic):
     """SB3's critic with a LayerNorm between each hidden layer's Linear and its activation. With
-    layer-normalised features the last layer's output is bounded by its weights' norm, so the
-    critic cannot extrapolate to the large values on unvisited actions that the actor then
-    chases; RLPD (Ball et al., ICML 2023) found this what keeps off-policy RL from few demos stable."""
+    layer-normalised features the output is bounded by the network's weights whatever the input,
+    so the critic cannot extrapolate to large values on actions far from its data, which the actor
+    would then chase; RLPD (Ball et al., ICML 2023) found it what keeps the values in check when
+    off-policy RL learns beside offline data."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
