@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import create_mlp
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.td3.policies import MultiInputPolicy
@@ -106,13 +107,12 @@ class LayerNormCritic(ContinuousCritic):
     would then chase; RLPD (Ball et al., ICML 2023) found it what keeps the values in check when
     off-policy RL learns beside offline data."""
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        in_dim = self.q_networks[0][0].in_features  # features + action, as the parent built it
-        arch = [m.out_features for m in self.q_networks[0] if isinstance(m, nn.Linear)][:-1]
-        activation = kwargs.get("activation_fn", nn.ReLU)
+    def __init__(self, **kwargs):  # TD3Policy.make_critic passes every argument by name
+        super().__init__(**kwargs)
+        in_dim = kwargs["features_dim"] + get_action_dim(self.action_space)
         for idx in range(self.n_critics):
-            q_net = nn.Sequential(*create_mlp(in_dim, 1, arch, activation, post_linear_modules=[nn.LayerNorm]))
+            q_net = nn.Sequential(*create_mlp(in_dim, 1, kwargs["net_arch"], kwargs.get("activation_fn", nn.ReLU),
+                                              post_linear_modules=[nn.LayerNorm]))
             self.add_module(f"qf{idx}", q_net)  # replaces the parent's module of the same name
             self.q_networks[idx] = q_net
 
