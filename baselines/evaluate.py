@@ -4,10 +4,15 @@ with a video of the first few episodes.
     python -m baselines.evaluate runs/RlmanReachRail-v1/ddpg_her/default-full/seed0 --episodes 50 --video 3
     python -m baselines.evaluate RUN --randomization E6 --volume test
     python -m baselines.evaluate RUN --episodes 100 --video 0 --failure-videos 5
+    python -m baselines.evaluate RUN --episodes 0 --video 0 --demo-starts 10,20,40,70 --demo-episodes 20
 
 Writes <out>/eval.json (summary), <out>/episodes.csv and <out>/video_<seed>.mp4; with
 --failure-videos, also the first failed episodes' videos and, beside each, <out>/strip_<seed>.png:
 STRIP_FRAMES frames spread over the episode in one image, to see at a glance how it fails.
+With --demo-starts, also <out>/demo_starts.csv and eval.json's demo_starts: the policy's success
+from demo states that many steps before the demos' ends (evaluation.evaluate_from_demo_states),
+which says where along the task a policy that fails from the task's starts stops being able to
+finish it.
 """
 from __future__ import annotations
 
@@ -22,7 +27,8 @@ from gymnasium import spaces
 from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
 from stable_baselines3.common.vec_env import VecTransposeImage
 
-from baselines.evaluation import EVAL_SEED_BASE, evaluate, summarise
+from baselines.config import repo_path
+from baselines.evaluation import EVAL_SEED_BASE, evaluate, evaluate_from_demo_states, summarise
 from baselines.run import Run, RunError, load_run
 from baselines.wrappers import BinaryJawActions
 from rlman_ms.randomization import from_text
@@ -64,6 +70,13 @@ def record_video(predict, run, path: Path, seed: int, strip: Path | None = None)
     return bool(info["success"]) and not bool(info.get("fail", False))
 
 
+def write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
 def as_model_sees(space):
     """An env's observation space as SB3 stores it in a model: image spaces channel-first (SB3
     transposes H x W x C images at training and again in predict()), everything else unchanged."""
@@ -87,9 +100,22 @@ def main(argv=None):
     p.add_argument("--failure-videos", type=int, default=0, help="the first N failed test episodes to record (mp4 + strip PNG)")
     p.add_argument("--binary-jaw", action="store_true",
                    help="test with the jaw command as a switch (BinaryJawActions), whether or not the run trained with it")
+    p.add_argument("--demo-starts", default=None, metavar="BACKS",
+                   help="comma-separated steps before the demos' ends to also test from (e.g. 10,20,40)")
+    p.add_argument("--demo-episodes", type=int, default=20, help="episodes from each --demo-starts offset")
+    p.add_argument("--demos", default=None, help="the demo file of --demo-starts (default: the run's demos)")
+    p.add_argument("--demo-hold", type=int, default=None,
+                   help="steps a demo-start episode lasts past the demo's end (default: the run's curriculum_hold, else 50)")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE * 3, help="first test seed")
     p.add_argument("--out", default=None, help="default: <run>/eval")
     a = p.parse_args(argv)
+    if a.demo_starts is not None:
+        try:
+            a.demo_starts = [int(b) for b in a.demo_starts.split(",")]
+        except ValueError:
+            p.error(f"--demo-starts: comma-separated whole numbers of steps, got {a.demo_starts!r}")
+    if a.episodes < 0 or a.demo_episodes < 1:
+        p.error("--episodes must be >= 0 and --demo-episodes >= 1")
     with renderer_held():  # one renderer for the probe, the test env and each video env in turn
         return evaluate_run(a)
 
@@ -117,15 +143,31 @@ def evaluate_run(a) -> dict:
             obs = norm.normalize_obs(obs)
         return model.predict(obs, deterministic=True)[0]
 
+    demos = None
+    if a.demo_starts:
+        demos = repo_path(a.demos or getattr(cfg, "demos", None))
+        if demos is None:
+            raise RunError("--demo-starts needs demos: the run trained without any, so name a file with --demos")
     out = Path(a.out or Path(a.run) / "eval")
     out.mkdir(parents=True, exist_ok=True)
-    rows = evaluate(predict, lambda: run.make_one(cfg.eval_volume), a.episodes, seed_base=a.seed)
+    rows = evaluate(predict, lambda: run.make_one(cfg.eval_volume), a.episodes, seed_base=a.seed) if a.episodes else []
     summary = dict(run=str(a.run), env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
-                   binary_jaw=bool(a.binary_jaw or getattr(cfg, "binary_jaw", False)), **summarise(rows))
-    with open(out / "episodes.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+                   binary_jaw=bool(a.binary_jaw or getattr(cfg, "binary_jaw", False)), **(summarise(rows) if rows else {}))
+    if rows:
+        write_csv(out / "episodes.csv", rows)
+    if demos is not None:
+        hold = a.demo_hold or getattr(cfg, "curriculum_hold", None) or 50
+        env = run.make_one(cfg.eval_volume)
+        try:
+            starts = evaluate_from_demo_states(predict, env, demos, a.demo_starts, a.demo_episodes, hold, seed_base=a.seed)
+        finally:
+            env.close()
+        write_csv(out / "demo_starts.csv", starts)
+        summary["demo_starts"] = {
+            str(back): dict(success_at_end=float(np.mean([r["success_at_end"] for r in part])),
+                            fail_once=float(np.mean([r["fail_once"] for r in part])), episodes=len(part))
+            for back in a.demo_starts for part in [[r for r in starts if r["back"] == back]]}
+        summary["demo_starts_file"], summary["demo_hold"] = str(demos), hold
     videos = []
     for i in range(min(a.video, a.episodes)):
         path = out / f"video_{a.seed + i}.mp4"

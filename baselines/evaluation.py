@@ -59,6 +59,38 @@ def evaluate(predict: Callable, make: Callable, episodes: int, seed_base: int = 
     return rows
 
 
+def evaluate_from_demo_states(predict: Callable, env, demos, backs, episodes: int, hold: int,
+                              seed_base: int = EVAL_SEED_BASE) -> list[dict]:
+    """Test episodes that start from demo states: for each b in backs, `episodes` episodes (seeds
+    seed_base + i pick the demo) from the state b steps before a demo's end (its initial state
+    once b reaches its length), each lasting b + hold steps (at most the task's limit) and judged
+    at its last step, as the tests and the curriculum's gate with judge="end" judge. Where the
+    success falls as b grows says which part of the task a policy has not learnt (the approach,
+    the grasp, the carry). env: a goal or state env of the run's settings (Run.make_one). One dict
+    per episode: back, demo, start_step, success_at_end, fail_once, steps."""
+    from rlman_ms.learning import ReverseCurriculumResets
+
+    starts = ReverseCurriculumResets(env, demos, 1.0, step=1, window=10 ** 9, threshold=1.0, hold=hold, judge="end")
+    rows = []
+    for back in backs:
+        if int(back) != back or back < 1:
+            raise ValueError(f"demo-state starts: back must be a whole number of steps >= 1, got {back}")
+        starts.back = int(back)
+        for i in range(episodes):
+            obs, info = starts.reset(seed=seed_base + i)
+            demo, start_step = starts.start
+            fail_once, steps = False, 0
+            while True:
+                obs, _, term, trunc, info = starts.step(predict(obs))
+                steps += 1
+                fail_once |= bool(info.get("fail", False))
+                if term or trunc or fail_once:
+                    break
+            rows.append(dict(back=int(back), demo=demo, start_step=start_step,
+                             success_at_end=bool(info["success"]) and not fail_once, fail_once=fail_once, steps=steps))
+    return rows
+
+
 def summarise(rows: list[dict]) -> dict:
     m = lambda k: float(np.mean([r[k] for r in rows]))
     return dict(success_at_end=m("success_at_end"), success_once=m("success_once"), fail_once=m("fail_once"),

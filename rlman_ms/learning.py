@@ -248,6 +248,7 @@ class DemoStateResets(gym.Wrapper):
         self.prob = float(prob)
         self.rng = np.random.default_rng(seed)
         self.from_demo = False  # this episode started from a demo state
+        self.start: Optional[tuple[int, int]] = None  # its (demo, step); None: a task start
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -255,8 +256,9 @@ class DemoStateResets(gym.Wrapper):
             self.rng = np.random.default_rng([int(seed), 7919])
         prob = self.start_probability()
         self.from_demo = prob > 0 and self.rng.random() < prob
+        self.start = self.pick_start() if self.from_demo else None
         if self.from_demo:
-            obs, info = self.start_from(*self.pick_start())
+            obs, info = self.start_from(*self.start)
         return obs, info
 
     def start_probability(self) -> float:

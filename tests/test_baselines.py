@@ -191,6 +191,13 @@ def test_ddpg_her_with_demos_pretraining_and_fails(tmp_path, pick_demos, capsys)
     assert bc and float(bc.group(2)) < 0.5 * float(bc.group(1)), printed
     assert read_csv(out / "metrics.csv")[0]["epoch"] == "0"
     check_outputs(out, 300)
+    # the trained policy from demo states: one episode a step before a demo's end, one from its start
+    from baselines.evaluate import main as evaluate
+    ev = evaluate([str(out), "--episodes", "0", "--video", "0", "--demo-starts", "1,500", "--demo-episodes", "1",
+                   "--out", str(tmp_path / "ev")])
+    starts = read_csv(tmp_path / "ev" / "demo_starts.csv")
+    assert [(r["back"], r["start_step"] == "0") for r in starts] == [("1", False), ("500", True)], starts
+    assert set(ev["demo_starts"]) == {"1", "500"} and ev["demo_starts_file"] == str(pick_demos)
 
 
 def test_kidney_curriculum_on_demos_held_to_the_horizon(kidney_horizon_demo, tmp_path, capsys):
@@ -829,6 +836,33 @@ def test_a_fail_ends_training_and_test_episodes():
 
     rows = evaluate(lambda obs: drive(envs[-1].unwrapped), make, 1, seed_base=0)
     assert rows[0]["steps"] < 60 and rows[0]["fail_once"] and rows[0]["fail_at_end"] and not rows[0]["success_at_end"]
+
+
+def test_demo_state_tests_start_where_asked_and_judge_the_last_step(pick_demos):
+    """evaluate_from_demo_states: a start one step before a demo's end has the rail lifted, so a
+    policy that holds still with the jaws closed ends on the goal and one that opens them drops it;
+    a start from the demo's initial state (back past its length) leaves the whole pick to do."""
+    from baselines.evaluation import evaluate_from_demo_states
+    from rlman_ms.demos import load_trajectories
+    from rlman_ms.learning import make_env
+
+    with load_trajectories(pick_demos) as traj:
+        lengths = [len(traj.episode(i)["actions"]) for i in range(len(traj))]
+    env = make_env("RlmanPickRail-v1", "goal", ignore_terminations=True)  # as Run.make_one: success does not end it
+    n = env.action_space.shape[0]
+    hold = lambda obs: np.r_[np.zeros(n - 1), -1.0].astype(np.float32)  # arm still, jaws closed
+    drop = lambda obs: np.r_[np.zeros(n - 1), 1.0].astype(np.float32)  # arm still, jaws open
+    kept = evaluate_from_demo_states(hold, env, pick_demos, [1, 500], 3, hold=10, seed_base=0)
+    dropped = evaluate_from_demo_states(drop, env, pick_demos, [1], 3, hold=10, seed_base=0)
+    with pytest.raises(ValueError, match="back must be a whole number"):
+        evaluate_from_demo_states(hold, env, pick_demos, [0], 1, hold=10)
+    env.close()
+    for rows in (kept, dropped):
+        for r in rows:
+            assert r["start_step"] == (0 if r["back"] == 500 else lengths[r["demo"]] - 1), r
+            assert r["steps"] == (100 if r["back"] == 500 else 11), r  # back + hold, at most the task's limit
+    assert [r["success_at_end"] for r in kept] == [True] * 3 + [False] * 3, kept
+    assert not any(r["success_at_end"] for r in dropped), dropped
 
 
 def test_ddpg_values_a_fail_as_an_absorbing_failure():
