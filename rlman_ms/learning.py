@@ -124,10 +124,19 @@ class GoalEnvWrapper(_SingleEnv):
     reward_threshold (metres, None: the task's success_threshold): the goal distance the reward
     counts as reached. A tighter one than the task's is a training device: the learner then
     aims inside the success radius with a margin, while info["success"] (what tests judge) stays
-    the task's; the step reward is then compute_reward of the goals instead of the env's."""
+    the task's; the step reward is then compute_reward of the goals instead of the env's.
+
+    collision_penalty (>= 0, for a task whose goal conditions include no_collision, the
+    obstacles'): a step whose achieved goal has collided costs 1 + collision_penalty instead of 1.
+    The sparse reward alone makes a colliding step cost what any step off the goal costs, so
+    nothing teaches the policy that tests end at a collision; ending training episodes there
+    instead (fail_ends_episode) values a collision as never reaching the goal, with which DDPG+HER
+    learnt nothing on the obstacles (docs/learning.md). The penalty reads the achieved goal's own
+    collision flag, so HER's relabelled goals keep it."""
 
     def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = FINE_SCALE,
-                 fail_ends_episode: bool = False, reward_threshold: Optional[float] = None):
+                 fail_ends_episode: bool = False, reward_threshold: Optional[float] = None,
+                 collision_penalty: float = 0.0):
         super().__init__(env, ignore_terminations, fail_ends_episode)
         u = env.unwrapped
         if u.obs_mode != "state_dict":
@@ -140,13 +149,24 @@ class GoalEnvWrapper(_SingleEnv):
             raise ValueError(f"reward_threshold must lie in (0, {task_threshold}] m (the task's success_threshold), "
                              f"got {reward_threshold}")
         self.distance_threshold = task_threshold if reward_threshold is None else float(reward_threshold)
-        self.own_reward = self.distance_threshold != task_threshold  # the env's sparse reward uses the task's
         info = u.get_info()
         self.condition_names = tuple(u.goal_conditions(info))
         tol = u.GOAL_DIRECTION_TOLERANCE_DEG
         self.direction_tolerance_deg = None if tol is None else float(tol)
         self._flags_from = 3 if tol is None else 6  # goals: point (3), direction (3) if any, flags
         self.goal_dim = self._flags_from + len(self.condition_names)
+        if not (np.isfinite(collision_penalty) and collision_penalty >= 0.0):
+            raise ValueError(f"collision_penalty must be a finite number >= 0, got {collision_penalty}")
+        if collision_penalty and "no_collision" not in self.condition_names:
+            raise ValueError(f"collision_penalty needs a task whose goal conditions include no_collision "
+                             f"(RlmanPickPlaceRailObstacles-v1); {u.spec.id if u.spec else u} has {list(self.condition_names)}")
+        self.collision_penalty = float(collision_penalty)
+        self._collision_flag = self._flags_from + self.condition_names.index("no_collision") if collision_penalty else None
+        # the env's sparse reward uses the task's radius and no penalty
+        self.own_reward = self.distance_threshold != task_threshold or bool(self.collision_penalty)
+        if self.own_reward and u.reward_mode != "sparse":
+            raise ValueError(f"reward_threshold and collision_penalty change the sparse reward; the env has "
+                             f"reward_mode={u.reward_mode!r} (make it with reward_mode='sparse')")
         obs = self._goal_obs(u.get_obs(info), info)
         box = lambda x: gym.spaces.Box(-np.inf, np.inf, x.shape, dtype=np.float32)
         self.observation_space = gym.spaces.Dict({k: box(v) for k, v in obs.items()})
@@ -198,9 +218,14 @@ class GoalEnvWrapper(_SingleEnv):
             reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"])
         return obs, float(_scalar(reward)), term, trunc, _unbatch_info(info)
 
+    @property
+    def reward_min(self) -> float:
+        """The lowest step reward: -1, or -(1 + collision_penalty)."""
+        return -1.0 - self.collision_penalty
+
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
-        """Sparse reward (0 success, -1 otherwise) of goals (..., D); vectorised over leading
-        dims, reads nothing but the goals."""
+        """Sparse reward (0 success, -1 otherwise, less collision_penalty where the achieved goal
+        has collided) of goals (..., D); vectorised over leading dims, reads nothing but the goals."""
         achieved = torch.as_tensor(np.asarray(achieved_goal, dtype=np.float32))
         desired = torch.as_tensor(np.asarray(desired_goal, dtype=np.float32))
         if achieved.shape != desired.shape or achieved.shape[-1] != self.goal_dim:
@@ -214,7 +239,10 @@ class GoalEnvWrapper(_SingleEnv):
         if self.condition_names:
             f = self._flags_from
             ok = ok & (achieved[..., f:] >= desired[..., f:]).all(dim=-1)
-        return ok.to(torch.float32).numpy() - 1.0
+        reward = ok.to(torch.float32) - 1.0
+        if self._collision_flag is not None:
+            reward = reward - self.collision_penalty * (achieved[..., self._collision_flag] < 0.5).to(torch.float32)
+        return reward.numpy()
 
     def goal_distance(self, achieved_goal, desired_goal) -> np.ndarray:
         """Distance (m) between the goal points, the conditions left out."""
@@ -383,14 +411,17 @@ def _state_len(states) -> int:
 
 def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
              render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = FINE_SCALE,
-             fail_ends_episode: bool = False, reward_threshold: Optional[float] = None, **env_kwargs) -> gym.Env:
+             fail_ends_episode: bool = False, reward_threshold: Optional[float] = None, collision_penalty: float = 0.0,
+             **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
-    reward_mode, randomization, volume, grasp_mode, ... fine_scale, reward_threshold: GoalEnvWrapper's;
+    reward_mode, randomization, volume, grasp_mode, ... fine_scale, reward_threshold, collision_penalty: GoalEnvWrapper's;
     fail_ends_episode: with ignore_terminations, a fail still ends the episode (_SingleEnv._flags)."""
     if kind not in KINDS:
         raise ValueError(f"unknown env kind {kind!r}; expected one of {KINDS}")
     if reward_threshold is not None and kind != "goal":  # refused before an env is built
         raise ValueError(f"reward_threshold is a goal env's (kind='goal'), not kind={kind!r}'s")
+    if collision_penalty and kind != "goal":
+        raise ValueError(f"collision_penalty is a goal env's (kind='goal'), not kind={kind!r}'s")
     for key in ("obs_mode", "num_envs", "sim_backend"):
         if key in env_kwargs and env_kwargs[key] is not None:
             raise ValueError(f"make_env sets {key} itself (kind={kind!r}); do not pass it")
@@ -400,7 +431,7 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         env_kwargs.setdefault("render_backend", "none")  # no Vulkan device needed for state-only work
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
     if kind == "goal":
-        env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode, reward_threshold)
+        env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode, reward_threshold, collision_penalty)
     elif kind == "image":
         # one grey channel per sensor camera: the endoscope alone unless the task was made with more
         env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size, camera=None), ignore_terminations, fail_ends_episode)

@@ -393,8 +393,45 @@ def test_reward_threshold_tightens_the_reward_not_success():
     assert env.compute_reward(near, obs["desired_goal"]) == -1 and loose.compute_reward(near, obs["desired_goal"]) == 0
     for bad in (0.0, 0.004):
         with pytest.raises(ValueError, match=r"reward_threshold must lie in \(0, 0.003\]"):
-            make_env("RlmanPickPlaceRail-v1", "goal", reward_threshold=bad)
+            make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse", reward_threshold=bad)
     with pytest.raises(ValueError, match="reward_threshold is a goal env's"):
         make_env("RlmanPickPlaceRail-v1", "state", reward_threshold=tight)
     env.close()
     loose.close()
+
+
+def test_collision_penalty_charges_colliding_steps_and_their_relabelled_goals():
+    """collision_penalty: a step whose achieved goal has collided costs 1 + penalty, the others
+    what the sparse reward gives; a relabelled goal met at a colliding step still costs the
+    penalty (it reads the achieved goal's own flag), one met without a collision costs nothing."""
+    from conftest import into_obstacle_action
+
+    penalty = 4.0
+    env = make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="sparse", ignore_terminations=True,
+                   collision_penalty=penalty)
+    plain = make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="sparse", ignore_terminations=True)
+    assert env.reward_min == -5.0 and plain.reward_min == -1.0
+    rewards, collided, plain_rewards, goals = [], [], [], []
+    for e, out in ((env, rewards), (plain, plain_rewards)):
+        e.reset(seed=0)
+        for _ in range(60):
+            obs, r, _, _, info = e.step(into_obstacle_action(e.unwrapped)[0].numpy().astype(np.float32))
+            out.append(r)
+            if e is env:
+                collided.append(bool(info["collision"]))
+                goals.append(obs["achieved_goal"])
+    rewards, collided, plain_rewards = np.array(rewards), np.array(collided), np.array(plain_rewards)
+    assert collided.any() and not collided.all()
+    assert np.all(rewards[collided] == -1.0 - penalty) and np.all(rewards[~collided] == plain_rewards[~collided])
+    assert np.all(plain_rewards[collided] == -1.0)  # the plain sparse reward: a collision costs what a miss does
+    # relabelled goals (desired = the achieved goal itself): met, so 0, less the penalty where it collided
+    goals = np.array(goals)
+    assert np.array_equal(env.compute_reward(goals, goals), np.where(collided, -penalty, 0.0).astype(np.float32))
+    with pytest.raises(ValueError, match="collision_penalty needs a task whose goal conditions include no_collision"):
+        make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse", collision_penalty=1.0)
+    with pytest.raises(ValueError, match="collision_penalty must be a finite number >= 0"):
+        make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="sparse", collision_penalty=-1.0)
+    with pytest.raises(ValueError, match="change the sparse reward; the env has reward_mode='dense'"):
+        make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="dense", collision_penalty=1.0)
+    env.close()
+    plain.close()

@@ -64,6 +64,8 @@ PARAMS = {
     "reward_threshold": Param(None, FLOAT + NONE, "metres: the goal distance the training reward (and HER's relabelled "
                               "goals) counts as reached (default: the task's success radius); tests judge at the task's",
                               check=positive),
+    "collision_penalty": Param(0.0, FLOAT, "training reward: extra cost of a step that collides (goal envs whose goal "
+                               "conditions include no_collision: the obstacles); tests judge success only", check=non_negative),
     "binary_jaw": Param(False, BOOL, "the jaw action as a switch, in training and tests: below 0 closes fully, else opens (BinaryJawActions)"),
     "bc_pretrain_steps": Param(0, INT, "BC (actor) and TD (critic) updates on the demos before the first env step", check=non_negative),
     "n_sampled_goal": Param(4, INT, "HER: relabelled goals per transition", check=positive),
@@ -152,12 +154,15 @@ class DDPGDemo(TD3):
                 action = self.policy.unscale_action(buffer_action)
         return action, buffer_action
 
+    reward_min = -1.0
+    """The lowest step reward (-(1 + collision_penalty) with a collision penalty): sets the clip."""
+
     @staticmethod
-    def td_target(rewards, dones, next_q, gamma: float):
-        """r + gamma Q', clipped to the returns a -1 / 0 reward allows, [-1 / (1 - gamma), 0].
+    def td_target(rewards, dones, next_q, gamma: float, reward_min: float = -1.0):
+        """r + gamma Q', clipped to the returns a reward_min / 0 reward allows, [reward_min / (1 - gamma), 0].
         Training episodes end only at a fail (make_env(fail_ends_episode=True); time limits are not terminal):
         a terminal transition is an absorbing failure, worth the minimum whatever the goal."""
-        q_min = -1.0 / (1.0 - gamma)
+        q_min = reward_min / (1.0 - gamma)
         return th.where(dones > 0, th.full_like(rewards, q_min), rewards + gamma * next_q).clamp(q_min, 0.0)
 
     @staticmethod
@@ -176,7 +181,7 @@ class DDPGDemo(TD3):
                 noise = (th.randn_like(next_actions) * self.target_policy_noise).clamp(-self.target_noise_clip, self.target_noise_clip)
                 next_actions = (next_actions + noise).clamp(-1, 1)
             next_q = th.cat(self.critic_target(next_obs, next_actions), dim=1).min(dim=1, keepdim=True)[0]
-            target_q = self.td_target(rewards, dones, next_q, self.gamma)
+            target_q = self.td_target(rewards, dones, next_q, self.gamma, self.reward_min)
         critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(obs, actions))
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
@@ -302,7 +307,9 @@ def configure_envs(run) -> None:
     if cfg.fail_ends_episode:
         run.make_kwargs = dict(fail_ends_episode=True)
     if cfg.reward_threshold is not None:  # the training envs and the demo buffer; tests keep the task's
-        run.train_make_kwargs = dict(reward_threshold=cfg.reward_threshold)
+        run.train_make_kwargs["reward_threshold"] = cfg.reward_threshold
+    if cfg.collision_penalty:
+        run.train_make_kwargs["collision_penalty"] = cfg.collision_penalty
 
 
 def train(run) -> dict:
@@ -326,6 +333,7 @@ def train(run) -> dict:
 
     def attach_demos(model, venv):
         model.action_l2, model.random_eps = cfg.action_l2, cfg.random_eps
+        model.reward_min = -1.0 - cfg.collision_penalty
         if demos is not None:
             model.demo_buffer = demo_buffer(demos, run, venv, cfg.n_sampled_goal)
             model.demo_batch_size, model.bc_weight, model.q_filter = cfg.demo_batch_size, cfg.bc_weight, cfg.q_filter
