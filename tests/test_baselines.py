@@ -873,6 +873,40 @@ def test_ddpg_values_a_fail_as_an_absorbing_failure():
     next_q = torch.tensor([[-10.0], [-3.0], [5.0], [-80.0]])
     target = DDPGDemo.td_target(r, done, next_q, 0.98)
     assert torch.allclose(target, torch.tensor([[-10.8], [-50.0], [0.0], [-50.0]]))  # clipped to [-50, 0]
+    # with a collision penalty of 4 a step can cost 5: the clip widens to [-250, 0]
+    r[3] = -5.0
+    target = DDPGDemo.td_target(r, done, next_q, 0.98, reward_min=-5.0)
+    assert torch.allclose(target, torch.tensor([[-10.8], [-250.0], [0.0], [-83.4]]))
+
+
+def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path, monkeypatch):
+    """collision_penalty: the training envs (and with them HER's relabelling and the demo buffer)
+    charge it, the test envs do not, and the critic's targets are clipped to what it allows."""
+    from baselines.algos.ddpg_her import DDPGDemo
+    from baselines.run import Run
+    from rlman_ms.learning import GoalEnvWrapper
+
+    floors = []
+    original = DDPGDemo.td_target
+    monkeypatch.setattr(DDPGDemo, "td_target", staticmethod(
+        lambda r, d, q, gamma, reward_min=-1.0: (floors.append(reward_min), original(r, d, q, gamma, reward_min))[1]))
+    out = tmp_path / "run"
+    config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRailObstacles-v1", learning_starts=100,
+                          collision_penalty=4.0, net_arch=[32, 32])
+    train(config, out, "total_steps=200")
+    assert floors and set(floors) == {-5.0}
+    cfg, _, _ = load_run(out)
+    run = Run(cfg, out=out)
+    from baselines.algos.ddpg_her import configure_envs
+    configure_envs(run)
+    venv = run.make_venv(seed=0)
+    trained = venv.envs[0]
+    while not isinstance(trained, GoalEnvWrapper):
+        trained = trained.env
+    tested = run.make_one()
+    assert trained.collision_penalty == 4.0 and tested.collision_penalty == 0.0
+    venv.close()
+    tested.close()
 
 
 def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):

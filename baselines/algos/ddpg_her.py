@@ -8,7 +8,8 @@ starts back as the policy succeeds from them (rlman_ms.learning.ReverseCurriculu
 with curriculum_final_prob a forward stage on the task's own initial states once it is done.
 td3: TD3 instead of DDPG (twin critics, delayed actor, target smoothing). critic_layer_norm:
 LayerNorm after each of the critic's hidden layers (RLPD, Ball et al. 2023), which bounds the
-critic's values on actions far from the data it was fitted on.
+critic's values on actions far from the data it was fitted on. collision_penalty: the obstacles'
+training reward charges a colliding step 1 + collision_penalty (rlman_ms.learning.GoalEnvWrapper).
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
 training control mode with ManiSkill's replay tool first (into <run>/demos/).
