@@ -882,7 +882,7 @@ def test_ddpg_values_a_fail_as_an_absorbing_failure():
 def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path, monkeypatch):
     """collision_penalty: the training envs (and with them HER's relabelling and the demo buffer)
     charge it, the test envs do not, and the critic's targets are clipped to what it allows."""
-    from baselines.algos.ddpg_her import DDPGDemo
+    from baselines.algos.ddpg_her import DDPGDemo, configure_envs
     from baselines.run import Run
     from rlman_ms.learning import GoalEnvWrapper
 
@@ -897,7 +897,6 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     assert floors and set(floors) == {-5.0}
     cfg, _, _ = load_run(out)
     run = Run(cfg, out=out)
-    from baselines.algos.ddpg_her import configure_envs
     configure_envs(run)
     venv = run.make_venv(seed=0)
     trained = venv.envs[0]
