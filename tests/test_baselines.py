@@ -927,7 +927,7 @@ def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch
     low, high = torch.tensor([[-3.0], [-7.0], [-1.0]]), torch.tensor([[-2.0], [-4.0], [-0.5]])
     monkeypatch.setattr(model, "critic_target", lambda o, a: (high, low) if o is obs else None)
     seen = {}
-    monkeypatch.setattr(DDPGDemo, "td_target", staticmethod(lambda r, d, next_q, g: seen.setdefault("next_q", next_q) + r))
+    monkeypatch.setattr(DDPGDemo, "td_target", staticmethod(lambda r, d, next_q, g, reward_min=-1.0: seen.setdefault("next_q", next_q) + r))
     model._critic_step(obs, obs, actions, torch.zeros(3, 1), torch.zeros(3, 1))
     assert torch.equal(seen["next_q"], low)
 
