@@ -17,7 +17,6 @@ finish it.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
@@ -32,7 +31,7 @@ from baselines.evaluation import EVAL_SEED_BASE, evaluate, evaluate_from_demo_st
 from baselines.run import Run, RunError, load_run
 from baselines.wrappers import BinaryJawActions
 from rlman_ms.randomization import from_text
-from rlman_ms.utils.files import atomic_write_json
+from rlman_ms.utils.files import atomic_write_csv, atomic_write_json
 from rlman_ms.utils.render import renderer_held
 
 STRIP_FRAMES = 6
@@ -68,13 +67,6 @@ def record_video(predict, run, path: Path, seed: int, strip: Path | None = None)
             tiles.append(tile)
         cv2.imwrite(str(strip), np.concatenate(tiles, axis=1))
     return bool(info["success"]) and not bool(info.get("fail", False))
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
 
 
 def as_model_sees(space):
@@ -154,7 +146,7 @@ def evaluate_run(a) -> dict:
     summary = dict(run=str(a.run), env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
                    binary_jaw=bool(a.binary_jaw or getattr(cfg, "binary_jaw", False)), **(summarise(rows) if rows else {}))
     if rows:
-        write_csv(out / "episodes.csv", rows)
+        atomic_write_csv(out / "episodes.csv", rows)
     if demos is not None:
         hold = a.demo_hold or getattr(cfg, "curriculum_hold", None) or 50
         env = run.make_one(cfg.eval_volume)
@@ -162,11 +154,12 @@ def evaluate_run(a) -> dict:
             starts = evaluate_from_demo_states(predict, env, demos, a.demo_starts, a.demo_episodes, hold, seed_base=a.seed)
         finally:
             env.close()
-        write_csv(out / "demo_starts.csv", starts)
-        summary["demo_starts"] = {
-            str(back): dict(success_at_end=float(np.mean([r["success_at_end"] for r in part])),
-                            fail_once=float(np.mean([r["fail_once"] for r in part])), episodes=len(part))
-            for back in a.demo_starts for part in [[r for r in starts if r["back"] == back]]}
+        atomic_write_csv(out / "demo_starts.csv", starts)
+        summary["demo_starts"] = {}
+        for back in a.demo_starts:
+            part = [r for r in starts if r["back"] == back]
+            summary["demo_starts"][str(back)] = dict(success_at_end=float(np.mean([r["success_at_end"] for r in part])),
+                                                     fail_once=float(np.mean([r["fail_once"] for r in part])), episodes=len(part))
         summary["demo_starts_file"], summary["demo_hold"] = str(demos), hold
     videos = []
     for i in range(min(a.video, a.episodes)):

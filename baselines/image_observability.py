@@ -12,7 +12,6 @@ the share of unchanged frames at 3 mm bounds what image-only reach can reach at 
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from tqdm import tqdm
 from rlman_ms import geometry as geo
 from rlman_ms.envs.reach_target import RlmanReachTargetEnv
 from rlman_ms.learning import make_env
+from rlman_ms.utils.files import atomic_write_csv
 
 SHIFTS_MM = (3, 5, 10, 20)
 
@@ -61,10 +61,7 @@ def main(argv=None):
     env.close()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / ("image_observability_two_views.csv" if two else "image_observability.csv"), "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    atomic_write_csv(out / ("image_observability_two_views.csv" if two else "image_observability.csv"), rows)
     dist = np.mean([r["distance_to_camera_m"] for r in rows])
     print(f"{args.size} x {args.size} frame ({args.views}), target about {dist:.2f} m from the endoscope: "
           f"{dist * geo.ENDOSCOPE_FOVY / args.size * 1000:.1f} mm per pixel (vertical), "

@@ -28,7 +28,7 @@ from baselines import config as cfgmod  # noqa: E402
 from baselines import targets  # noqa: E402
 from baselines.evaluation import bootstrap_ci, iqm, iqm_text  # noqa: E402
 from baselines.sweep import preset_name, run_dir  # noqa: E402
-from rlman_ms.utils.files import atomic_file, atomic_write_text  # noqa: E402
+from rlman_ms.utils.files import atomic_file, atomic_write_csv, atomic_write_text  # noqa: E402
 
 NOTES = cfgmod.REPO / "baselines" / "notes"
 HEADER = ("| task | method | config | seeds | randomisation | train -> test | test success mean ± std | IQM [95 % CI] "
@@ -265,11 +265,7 @@ def _write_csv(rows, path):
                         ci_low=s["ci"][0] if s.get("ci") else "", ci_high=s["ci"][1] if s.get("ci") else "",
                         fail_rate=s.get("fail", ""), generalisation_gap="" if s.get("gap") is None else s["gap"],
                         env_steps=s.get("env_steps", ""), wall_time_min=s.get("wall_min", "")))
-    with atomic_file(path) as tmp:
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=fields)
-            w.writeheader()
-            w.writerows(out)
+    atomic_write_csv(path, out, fields)
 
 
 def main(argv=None) -> int:

@@ -37,7 +37,7 @@ from baselines import registry
 from baselines.evaluation import EVAL_SEED_BASE, evaluate, summarise
 from baselines.features import goal_policy_kwargs
 from rlman_ms.learning import make_env, make_vec_env
-from rlman_ms.utils.files import atomic_write_json
+from rlman_ms.utils.files import atomic_write_csv, atomic_write_json
 
 CSV_FIELDS = ("epoch", "env_steps", "train_episodes", "wall_time_s", "success_at_end", "success_once", "fail_once",
               "fail_at_end", "return", "final_distance", "eval_episodes")
@@ -278,10 +278,7 @@ class Run:
             rows = evaluate(predict, lambda: self.make_one(vol), cfg.final_eval_episodes, seed_base=2 * EVAL_SEED_BASE)
             final[vol] = summarise(rows)
             all_rows += [dict(volume=vol, **r) for r in rows]
-        with open(self.out / "final_eval.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(all_rows[0]))
-            w.writeheader()
-            w.writerows(all_rows)
+        atomic_write_csv(self.out / "final_eval.csv", all_rows)
         # keep SUMMARY_FIELDS in step with these keys
         summary = dict(env_id=cfg.env_id, algo=cfg.algo, label=cfg.label, config_file=cfg.config_file, seed=cfg.seed,
                        randomization=cfg.randomization, volume=cfg.volume, eval_volume=cfg.eval_volume,

@@ -334,7 +334,7 @@ def train(run) -> dict:
 
     def attach_demos(model, venv):
         model.action_l2, model.random_eps = cfg.action_l2, cfg.random_eps
-        model.reward_min = -1.0 - cfg.collision_penalty
+        model.reward_min = venv.get_attr("reward_min")[0]  # the training envs' lowest step reward
         if demos is not None:
             model.demo_buffer = demo_buffer(demos, run, venv, cfg.n_sampled_goal)
             model.demo_batch_size, model.bc_weight, model.q_filter = cfg.demo_batch_size, cfg.bc_weight, cfg.q_filter

@@ -2,7 +2,9 @@
 beside the target under a temporary name, then rename (atomic on one file system)."""
 from __future__ import annotations
 
+import csv
 import hashlib
+import io
 import json
 import os
 import shutil
@@ -28,6 +30,15 @@ def atomic_write_text(path, text: str) -> Path:
 
 def atomic_write_json(path, obj, **kwargs) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, **kwargs) + "\n")
+
+
+def atomic_write_csv(path, rows: list[dict], fields: list[str] | None = None) -> Path:
+    """Rows (dicts) as a CSV with a header: fields, or the first row's keys."""
+    out = io.StringIO(newline="")
+    writer = csv.DictWriter(out, fieldnames=fields or list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    return atomic_write_text(path, out.getvalue())
 
 
 @contextmanager
