@@ -92,6 +92,8 @@ COMMON = {
     "eval_episodes": Param(20, INT, "test episodes after every epoch", check=positive),
     "final_eval_episodes": Param(100, INT, "test episodes of the final evaluation", check=positive),
     "goal_fine_scale": Param(FINE_SCALE, FLOAT, "goal policies: metres of the fine offset features (0: none)", check=non_negative),
+    "obstacle_fine_scale": Param(0.0, FLOAT, "goal policies on the obstacles: metres of the tool's and rail's "
+                                 "obstacle offset features (0: none)", check=non_negative),
     "continue_from_label": Param(None, STR + NONE, "a stage: train on from the finished run of this label (same seed and setting)"),
     "report": Param(True, BOOL, "a row of results/REPORT.md (false for the earlier stages of a staged run)"),
 }
@@ -244,11 +246,12 @@ def read_saved(path) -> dict:
     return {**{k: param.default for k, param in keys.items()}, **saved}
 
 
-def differ(cfg: SimpleNamespace, saved: dict) -> str:
-    """The settings of cfg that differ from a run folder's saved ones (FREE_KEYS left out), as
-    'key (saved, here new)' text; empty if none."""
+def differ(cfg: SimpleNamespace, saved: dict, free=()) -> str:
+    """The settings of cfg that differ from a run folder's saved ones (FREE_KEYS and free left
+    out), as 'key (saved, here new)' text; empty if none."""
     ours = to_record(cfg)
-    names = sorted(k for k in set(ours) | set(saved) if k not in FREE_KEYS and ours.get(k) != saved.get(k))
+    skip = FREE_KEYS | set(free)
+    names = sorted(k for k in set(ours) | set(saved) if k not in skip and ours.get(k) != saved.get(k))
     return ", ".join(f"{k} ({saved.get(k)!r}, here {ours.get(k)!r})" for k in names)
 
 

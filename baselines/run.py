@@ -81,6 +81,8 @@ class Run:
         self.wrap_train_env = wrap_train_env  # the training envs only (e.g. demo-state resets)
         self.train_make_kwargs: dict = {}  # make_env settings of the training envs only (e.g. reward_threshold)
         self.fine_scale = cfg.goal_fine_scale or None
+        # every env of the run, the test ones too: they are the policy's inputs
+        self.obs_kwargs = {"obstacle_scale": cfg.obstacle_fine_scale} if cfg.obstacle_fine_scale else {}
         self.out = Path(out) if out is not None else cfgmod.default_out(cfg)
         self.ckpt = self.out / "checkpoint"
         self.progress = Progress()
@@ -99,7 +101,7 @@ class Run:
     def make_one(self, volume: Optional[str] = None, **kw):
         """One env of the run's settings (kw overrides them, e.g. another randomization)."""
         env = make_env(self.cfg.env_id, self.kind, ignore_terminations=True, fine_scale=self.fine_scale,
-                       **{**cfgmod.env_kwargs(self.cfg, volume), **self.make_kwargs, **kw})
+                       **{**cfgmod.env_kwargs(self.cfg, volume), **self.obs_kwargs, **self.make_kwargs, **kw})
         return self.wrap_env(env) if self.wrap_env else env
 
     def goal_policy_kwargs(self, **kwargs) -> dict:
@@ -115,7 +117,7 @@ class Run:
 
         return make_vec_env(self.cfg.env_id, self.cfg.num_envs, self.kind, seed=seed, wrap=wrap, ignore_terminations=True,
                             fine_scale=self.fine_scale, **cfgmod.env_kwargs(self.cfg),
-                            **{**self.make_kwargs, **self.train_make_kwargs})
+                            **{**self.obs_kwargs, **self.make_kwargs, **self.train_make_kwargs})
 
     # ---- files
     def prepare(self) -> Optional[str]:
@@ -141,15 +143,17 @@ class Run:
         cfgmod.write(self.cfg, self.out / "config.yaml")
         return None
 
-    def check_same_settings(self, folder: Path, advice: str):
+    def check_same_settings(self, folder: Path, advice: str, free=()):
         saved = folder / "config.yaml"
         if saved.is_file():
-            text = cfgmod.differ(self.cfg, cfgmod.read_saved(saved))
+            text = cfgmod.differ(self.cfg, cfgmod.read_saved(saved), free)
             if text:
                 raise RunError(f"{folder} was trained with other settings; {advice}: {text}")
 
     def check_continue_from(self):
-        """--continue-from's run must be finished, shorter than total_steps and of the same settings."""
+        """--continue-from's run must be finished, shorter than total_steps and of the same settings,
+        except the algorithm's STAGE_KEYS: training settings a stage may change, which the
+        continued run applies to the loaded model and its envs."""
         src = self.continue_from
         missing = [name for name in ("summary.json", "final_model.zip", "config.yaml", "metrics.csv") if not (src / name).is_file()]
         if missing:
@@ -159,7 +163,7 @@ class Run:
         steps = json.loads((src / "summary.json").read_text())["env_steps"]
         if self.cfg.total_steps <= steps:
             raise RunError(f"--continue-from {src} trained {steps} env steps already: total_steps must be more")
-        self.check_same_settings(src, "continue it with the same")
+        self.check_same_settings(src, "continue it with the same", free=getattr(self.algo, "STAGE_KEYS", ()))
 
     def load_progress(self):
         data = json.loads((self.ckpt / "progress.json").read_text())

@@ -126,6 +126,11 @@ class GoalEnvWrapper(_SingleEnv):
     aims inside the success radius with a margin, while info["success"] (what tests judge) stays
     the task's; the step reward is then compute_reward of the goals instead of the env's.
 
+    obstacle_scale (metres, None for none; the obstacles task only): the observation also gets
+    tanh(offset / obstacle_scale) of the offsets from the tool and the rail to each obstacle's
+    nearest point (the task's obstacle_offsets()), so the networks resolve the clearances that
+    decide a collision.
+
     collision_penalty (>= 0, for a task whose goal conditions include no_collision, the
     obstacles'): a step whose achieved goal has collided costs 1 + collision_penalty instead of 1.
     The sparse reward alone makes a colliding step cost what any step off the goal costs, so
@@ -136,7 +141,7 @@ class GoalEnvWrapper(_SingleEnv):
 
     def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = FINE_SCALE,
                  fail_ends_episode: bool = False, reward_threshold: Optional[float] = None,
-                 collision_penalty: float = 0.0):
+                 collision_penalty: float = 0.0, obstacle_scale: Optional[float] = None):
         super().__init__(env, ignore_terminations, fail_ends_episode)
         u = env.unwrapped
         if u.obs_mode != "state_dict":
@@ -144,6 +149,13 @@ class GoalEnvWrapper(_SingleEnv):
         if fine_scale is not None and not fine_scale > 0:
             raise ValueError(f"fine_scale must be positive metres or None, got {fine_scale}")
         self.fine_scale = fine_scale
+        if obstacle_scale is not None:
+            if not (np.isfinite(obstacle_scale) and obstacle_scale > 0):
+                raise ValueError(f"obstacle_scale must be positive metres or None, got {obstacle_scale}")
+            if not hasattr(u, "obstacle_offsets"):
+                raise ValueError(f"obstacle_scale needs a task with obstacles (RlmanPickPlaceRailObstacles-v1), "
+                                 f"not {u.spec.id if u.spec else u}")
+        self.obstacle_scale = obstacle_scale
         task_threshold = float(u.success_threshold)
         if reward_threshold is not None and not 0.0 < reward_threshold <= task_threshold:
             raise ValueError(f"reward_threshold must lie in (0, {task_threshold}] m (the task's success_threshold), "
@@ -193,6 +205,8 @@ class GoalEnvWrapper(_SingleEnv):
             for k in FINE_OBS_KEYS:
                 if k in extra:
                     extra[f"{k}_fine"] = torch.tanh(extra[k] * (u.workspace_half_size / self.fine_scale))
+        if self.obstacle_scale:
+            extra["obstacle_offset_fine"] = torch.tanh(u.obstacle_offsets() / self.obstacle_scale).reshape(u.num_envs, -1)
         state = {"agent": raw_obs["agent"], "extra": extra}
         observation = flatten_state_dict(state, use_torch=True)[0].to(torch.float32).cpu().numpy()
         achieved, desired = self.goals(info)
@@ -412,9 +426,10 @@ def _state_len(states) -> int:
 def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
              render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = FINE_SCALE,
              fail_ends_episode: bool = False, reward_threshold: Optional[float] = None, collision_penalty: float = 0.0,
-             **env_kwargs) -> gym.Env:
+             obstacle_scale: Optional[float] = None, **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
-    reward_mode, randomization, volume, grasp_mode, ... fine_scale, reward_threshold, collision_penalty: GoalEnvWrapper's;
+    reward_mode, randomization, volume, grasp_mode, ... fine_scale, reward_threshold, collision_penalty,
+    obstacle_scale: GoalEnvWrapper's;
     fail_ends_episode: with ignore_terminations, a fail still ends the episode (_SingleEnv._flags)."""
     if kind not in KINDS:
         raise ValueError(f"unknown env kind {kind!r}; expected one of {KINDS}")
@@ -422,6 +437,8 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         raise ValueError(f"reward_threshold is a goal env's (kind='goal'), not kind={kind!r}'s")
     if collision_penalty and kind != "goal":
         raise ValueError(f"collision_penalty is a goal env's (kind='goal'), not kind={kind!r}'s")
+    if obstacle_scale is not None and kind != "goal":
+        raise ValueError(f"obstacle_scale is a goal env's (kind='goal'), not kind={kind!r}'s")
     for key in ("obs_mode", "num_envs", "sim_backend"):
         if key in env_kwargs and env_kwargs[key] is not None:
             raise ValueError(f"make_env sets {key} itself (kind={kind!r}); do not pass it")
@@ -431,7 +448,8 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         env_kwargs.setdefault("render_backend", "none")  # no Vulkan device needed for state-only work
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
     if kind == "goal":
-        env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode, reward_threshold, collision_penalty)
+        env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode, reward_threshold, collision_penalty,
+                             obstacle_scale)
     elif kind == "image":
         # one grey channel per sensor camera: the endoscope alone unless the task was made with more
         env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size, camera=None), ignore_terminations, fail_ends_episode)

@@ -442,6 +442,11 @@ def test_continue_a_finished_run_to_more_steps(tmp_path, capsys, case):
     _, model2, _ = load_run(tmp_path / "longer2")
     assert model2.learning_starts == 400 + learning_starts and model2._n_updates > model._n_updates
     assert check_outputs(tmp_path / "longer2", 600)[0][:4] == rows
+    if case == "ddpg_her":
+        # a stage may change what shapes the training reward (STAGE_KEYS), and records it
+        train(config, tmp_path / "tighter", "total_steps=400", "reward_threshold=0.002", extra=["--continue-from", first])
+        assert yaml.safe_load((tmp_path / "tighter" / "config.yaml").read_text())["reward_threshold"] == 0.002
+        check_outputs(tmp_path / "tighter", 400)
     gamma = yaml.safe_load((first / "config.yaml").read_text())["gamma"]
     for items, src, message in [(["total_steps=400", "gamma=0.5"], first, f"gamma ({gamma}, here 0.5)"),
                                 (["total_steps=200"], first, "trained 200 env steps already"),
@@ -881,10 +886,12 @@ def test_ddpg_values_a_fail_as_an_absorbing_failure():
 
 def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path, monkeypatch):
     """collision_penalty: the training envs (and with them HER's relabelling and the demo buffer)
-    charge it, the test envs do not, and the critic's targets are clipped to what it allows."""
+    charge it, the test envs do not, and the critic's targets are clipped to what it allows.
+    obstacle_fine_scale: the obstacle offset features reach every env, the tests' too, and the
+    saved policy takes them."""
     from baselines.algos.ddpg_her import DDPGDemo, configure_envs
     from baselines.run import Run
-    from rlman_ms.learning import GoalEnvWrapper
+    from rlman_ms.learning import GoalEnvWrapper, make_env
 
     floors = []
     original = DDPGDemo.td_target
@@ -892,10 +899,10 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
         lambda r, d, q, gamma, reward_min=-1.0: (floors.append(reward_min), original(r, d, q, gamma, reward_min))[1]))
     out = tmp_path / "run"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRailObstacles-v1", learning_starts=100,
-                          collision_penalty=4.0, net_arch=[32, 32])
+                          collision_penalty=4.0, obstacle_fine_scale=0.01, net_arch=[32, 32])
     train(config, out, "total_steps=200")
     assert floors and set(floors) == {-5.0}
-    cfg, _, _ = load_run(out)
+    cfg, model, _ = load_run(out)
     run = Run(cfg, out=out)
     configure_envs(run)
     venv = run.make_venv(seed=0)
@@ -904,6 +911,11 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
         trained = trained.env
     tested = run.make_one()
     assert trained.collision_penalty == 4.0 and tested.collision_penalty == 0.0
+    assert trained.obstacle_scale == tested.obstacle_scale == 0.01
+    assert model.observation_space["observation"].shape == tested.observation_space["observation"].shape
+    plain = make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="sparse")
+    assert tested.observation_space["observation"].shape[0] == plain.observation_space["observation"].shape[0] + 7 * 3 * 3
+    plain.close()
     venv.close()
     tested.close()
 

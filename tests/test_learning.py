@@ -1,6 +1,7 @@
 """The goal-conditioned interface: compute_reward is the env's sparse reward exactly, depends on
 the goals only, and the wrappers give SB3 what it expects."""
 import numpy as np
+import torch
 import pytest
 
 import rlman_ms
@@ -398,6 +399,49 @@ def test_reward_threshold_tightens_the_reward_not_success():
         make_env("RlmanPickPlaceRail-v1", "state", reward_threshold=tight)
     env.close()
     loose.close()
+
+
+def test_obstacle_offset_features_measure_the_clearance_that_decides_a_collision():
+    """obstacle_scale: the observation gains tanh(offset / scale) of the offsets from the tool tip,
+    the wrist and 5 points along the rail to each obstacle's nearest point, after what it held;
+    driving the tool into an obstacle takes the tool tip's offset to it to zero as the task
+    judges the collision, and the offsets match the obstacle boxes."""
+    from conftest import into_obstacle_action
+
+    scale = 0.01
+    env = make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="sparse", ignore_terminations=True,
+                   obstacle_scale=scale)
+    plain = make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="sparse", ignore_terminations=True)
+    obs, _ = env.reset(seed=0)
+    plain_obs, _ = plain.reset(seed=0)
+    n = plain_obs["observation"].shape[0]
+    assert obs["observation"].shape == (n + 7 * 3 * 3,) and env.observation_space["observation"].shape == obs["observation"].shape
+    assert np.array_equal(obs["observation"][:n], plain_obs["observation"])
+    u = env.unwrapped
+    k = int(torch.argmax(u.obstacle_size[0, :, 2]))  # the obstacle into_obstacle_action drives into
+    lo, hi = u.obstacle_bounds
+    tip_gap, hit = [], []
+    for _ in range(60):
+        obs, _, _, _, info = env.step(into_obstacle_action(u)[0].numpy().astype(np.float32))
+        offsets = u.obstacle_offsets()[0]  # (7, 3, 3)
+        tip = u.agent.tcp_pos[0]
+        # the tip's offset to obstacle k leads to the box's nearest point: on or in the box
+        nearest = tip + offsets[0, k]
+        assert torch.all(nearest >= lo[0, k] - 1e-6) and torch.all(nearest <= hi[0, k] + 1e-6)
+        assert np.allclose(obs["observation"][n:], np.tanh(offsets.reshape(-1).numpy() / scale), atol=1e-6)
+        tip_gap.append(torch.linalg.norm(offsets[0, k]).item())
+        hit.append(bool(info["collision"]))
+    tip_gap, hit = np.array(tip_gap), np.array(hit)
+    assert hit.any() and tip_gap[0] > 0.01  # it starts centimetres away and ends in contact
+    assert np.all(tip_gap[hit] < 0.003) and tip_gap[~hit].max() > 0.01  # the jaws' capsule: within mm of the tip
+    with pytest.raises(ValueError, match="obstacle_scale needs a task with obstacles"):
+        make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse", obstacle_scale=scale)
+    with pytest.raises(ValueError, match="obstacle_scale must be positive metres"):
+        make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="sparse", obstacle_scale=0.0)
+    with pytest.raises(ValueError, match="obstacle_scale is a goal env's"):
+        make_env("RlmanPickPlaceRailObstacles-v1", "state", obstacle_scale=scale)
+    env.close()
+    plain.close()
 
 
 def test_collision_penalty_charges_colliding_steps_and_their_relabelled_goals():

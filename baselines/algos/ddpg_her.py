@@ -36,6 +36,9 @@ from rlman_ms.demos import convert, load_goal_transitions, load_trajectories
 from rlman_ms.learning import DemoStateResets, ReverseCurriculumResets
 
 OFF_POLICY = True
+STAGE_KEYS = ("collision_penalty", "fail_ends_episode", "reward_threshold")
+"""Settings a --continue-from stage may change: they shape the training envs' reward and
+episodes (configure_envs), made anew for the continued run, not the saved model."""
 PARAMS = {
     "td3": Param(False, BOOL, "TD3 instead of DDPG: twin critics, delayed actor, target smoothing"),
     "critic_layer_norm": Param(False, BOOL, "LayerNorm after each hidden layer of the critic (RLPD)"),

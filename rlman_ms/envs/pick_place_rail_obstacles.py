@@ -259,6 +259,21 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         """(B,) the tool or the rail touches an obstacle (within CONTACT_MARGIN)."""
         return self.contact_of(self._contact_inputs())
 
+    def obstacle_offsets(self) -> torch.Tensor:
+        """(B, 7, 3, 3) metres from 7 points of the tool and the rail to the nearest point of each
+        obstacle (zero inside one): the tool tip, the wrist, and 5 points along the rail's length
+        (ends, quarters, middle) at mid-height. What a learner needs to resolve the few millimetres
+        between a carried rail and an obstacle, which the centroids in the state give only coarsely."""
+        rail = self.rail.pose
+        centre, axes, half = self._rail_box(rail.p, rail.q)
+        along = torch.tensor([-1.0, -0.5, 0.0, 0.5, 1.0], device=self.device) * half[1]
+        rail_pts = centre[:, None] + axes[:, None, :, 1] * along[None, :, None]  # (B, 5, 3)
+        wrist = self.agent.robot.links_map["tool_wrist_link"].pose.p
+        points = torch.cat([self.agent.tcp_pos[:, None], wrist[:, None], rail_pts], dim=1)
+        lo, hi = self.obstacle_bounds
+        nearest = torch.maximum(torch.minimum(points[:, :, None], hi[:, None]), lo[:, None])
+        return nearest - points[:, :, None]
+
     def _contact_inputs(self) -> dict:
         rail = self.rail.pose
         return dict(tcp=self.agent.tcp_pos, wrist=self.agent.robot.links_map["tool_wrist_link"].pose.p,
