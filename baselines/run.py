@@ -153,7 +153,7 @@ class Run:
     def check_continue_from(self):
         """--continue-from's run must be finished, shorter than total_steps and of the same settings,
         except the algorithm's STAGE_KEYS: training settings a stage may change, which the
-        continued run applies to the loaded model and its envs."""
+        continued run applies to the envs it makes anew."""
         src = self.continue_from
         missing = [name for name in ("summary.json", "final_model.zip", "config.yaml", "metrics.csv") if not (src / name).is_file()]
         if missing:

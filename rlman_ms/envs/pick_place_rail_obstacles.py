@@ -112,6 +112,8 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         self._rail_box_offset = torch.tensor([0.0, 0.0, geo.RAIL_HEIGHT / 2], device=dev)
         self._rcm = torch.as_tensor(geo.RCM_POS, dtype=torch.float32, device=dev)
         self._shaft_samples = torch.arange(0.0, 0.07, 0.002, device=dev)  # 7 cm of shaft, every 2 mm
+        # obstacle_offsets' points along the rail: ends, quarters, middle (offsets from its centre)
+        self._rail_samples = torch.tensor([-1.0, -0.5, 0.0, 0.5, 1.0], device=dev) * self._rail_half[1]
 
     def _draw_uniforms(self, env_idx):
         u = super()._draw_uniforms(env_idx)
@@ -264,13 +266,11 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         obstacle (zero inside one): the tool tip, the wrist, and 5 points along the rail's length
         (ends, quarters, middle) at mid-height. What a learner needs to resolve the few millimetres
         between a carried rail and an obstacle, which the centroids in the state give only coarsely."""
-        rail = self.rail.pose
-        centre, axes, half = self._rail_box(rail.p, rail.q)
-        along = torch.tensor([-1.0, -0.5, 0.0, 0.5, 1.0], device=self.device) * half[1]
-        rail_pts = centre[:, None] + axes[:, None, :, 1] * along[None, :, None]  # (B, 5, 3)
-        wrist = self.agent.robot.links_map["tool_wrist_link"].pose.p
-        points = torch.cat([self.agent.tcp_pos[:, None], wrist[:, None], rail_pts], dim=1)
-        lo, hi = self.obstacle_bounds
+        state = self._contact_inputs()  # what the collision test reads
+        centre, axes, _ = self._rail_box(state["rail_pos"], state["rail_quat"])
+        rail_pts = centre[:, None] + axes[:, None, :, 1] * self._rail_samples[None, :, None]  # (B, 5, 3)
+        points = torch.cat([state["tcp"][:, None], state["wrist"][:, None], rail_pts], dim=1)
+        lo, hi = _box_bounds(state["obstacle_centre"], state["obstacle_size"])
         nearest = torch.maximum(torch.minimum(points[:, :, None], hi[:, None]), lo[:, None])
         return nearest - points[:, :, None]
 
