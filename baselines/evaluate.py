@@ -4,6 +4,7 @@ with a video of the first few episodes.
     python -m baselines.evaluate runs/RlmanReachRail-v1/ddpg_her/default-full/seed0 --episodes 50 --video 3
     python -m baselines.evaluate RUN --randomization E6 --volume test
     python -m baselines.evaluate RUN --episodes 100 --video 0 --failure-videos 5
+    python -m baselines.evaluate RUN --episodes 100 --video 0 --seed 2000000 --obstacle-shield 0.002
     python -m baselines.evaluate RUN --episodes 0 --video 0 --demo-starts 10,20,40,70 --demo-episodes 20
 
 Writes <out>/eval.json (summary), <out>/episodes.csv and <out>/video_<seed>.mp4; with
@@ -98,6 +99,8 @@ def main(argv=None):
     p.add_argument("--demos", default=None, help="the demo file of --demo-starts (default: the run's demos)")
     p.add_argument("--demo-hold", type=int, default=None,
                    help="steps a demo-start episode lasts past the demo's end (default: the run's curriculum_hold, else 50)")
+    p.add_argument("--obstacle-shield", type=float, default=None, metavar="METRES",
+                   help="test through the obstacle safety layer with this clearance, 0 without one (default: as the run trained)")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE * 3, help="first test seed")
     p.add_argument("--out", default=None, help="default: <run>/eval")
     a = p.parse_args(argv)
@@ -121,6 +124,8 @@ def evaluate_run(a) -> dict:
         cfg.randomization = from_text(a.randomization)
     if a.volume is not None:
         cfg.eval_volume = a.volume
+    if a.obstacle_shield is not None:
+        cfg.obstacle_shield = a.obstacle_shield
     run = Run(cfg, out=a.run)
     if a.binary_jaw and run.wrap_env is not BinaryJawActions:  # a run that trained with it has it already
         inner = run.wrap_env
@@ -144,6 +149,7 @@ def evaluate_run(a) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     rows = evaluate(predict, lambda: run.make_one(cfg.eval_volume), a.episodes, seed_base=a.seed) if a.episodes else []
     summary = dict(run=str(a.run), env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
+                   obstacle_shield=getattr(cfg, "obstacle_shield", 0.0),
                    binary_jaw=bool(a.binary_jaw or getattr(cfg, "binary_jaw", False)), **(summarise(rows) if rows else {}))
     if rows:
         atomic_write_csv(out / "episodes.csv", rows)

@@ -88,3 +88,39 @@ class EndoscopeGreyWrapper(gym.ObservationWrapper):
             size = torch.tensor([config.width, config.height], dtype=points.dtype, device=points.device)
             coords.append(pixels / size * 2.0 - 1.0)  # the grey resize keeps the frame's extent
         return torch.stack(coords, dim=1)
+
+
+class ObstacleShieldWrapper(gym.Wrapper):
+    """A safety layer for RlmanPickPlaceRailObstacles-v1 in pd_ee_delta_pos: every action passes
+    through the task's shield_action(action, margin) before the step, which changes its tool
+    motion as little as it can so that neither the tool nor a held rail comes within `margin`
+    metres of an obstacle (the task's clearance model, batched over num_envs). The policy then
+    learns and is tested in the shielded task: it is part of the controller, like a clip.
+    info["shielded"] (num_envs,) says where the step's action was changed by more than
+    rounding. Wrap the ManiSkill env itself (below observation and goal wrappers)."""
+
+    CHANGED = 1e-4  # action units (0.5 um of tool motion)
+
+    def __init__(self, env: gym.Env, margin: float):
+        super().__init__(env)
+        base = env.unwrapped
+        if not hasattr(base, "shield_action"):
+            raise ValueError(f"ObstacleShieldWrapper needs a task with obstacles (RlmanPickPlaceRailObstacles-v1), "
+                             f"not {base.spec.id if base.spec else type(base).__name__}")
+        if base.control_mode != "pd_ee_delta_pos":
+            raise ValueError(f"ObstacleShieldWrapper needs control_mode='pd_ee_delta_pos', the env uses {base.control_mode!r}")
+        if not (np.isfinite(margin) and margin > 0):
+            raise ValueError(f"shield margin must be positive metres, got {margin!r}")
+        self.margin = float(margin)
+
+    def step(self, action):
+        base = self.env.unwrapped
+        checked = base._checked_action(action)  # the task's own errors: shape, NaN, type
+        if isinstance(checked, dict):
+            raise ValueError("ObstacleShieldWrapper takes plain actions, not a dict with a control_mode")
+        batched = checked.reshape(base.num_envs, -1)
+        safe = base.shield_action(batched, self.margin)
+        shielded = (safe - batched.clamp(-1.0, 1.0)).abs().amax(dim=1) > self.CHANGED
+        obs, reward, terminated, truncated, info = self.env.step(safe.reshape(checked.shape))
+        info["shielded"] = shielded
+        return obs, reward, terminated, truncated, info

@@ -888,7 +888,8 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     """collision_penalty: the training envs (and with them HER's relabelling and the demo buffer)
     charge it, the test envs do not, and the critic's targets are clipped to what it allows.
     obstacle_fine_scale: the obstacle offset features reach every env, the tests' too, and the
-    saved policy takes them."""
+    saved policy takes them. obstacle_shield: every env acts through the safety layer, and a test
+    with obstacle_shield 0 (baselines.evaluate --obstacle-shield 0) acts without it."""
     from baselines.algos.ddpg_her import DDPGDemo, configure_envs
     from baselines.run import Run
     from rlman_ms.learning import GoalEnvWrapper, make_env
@@ -899,7 +900,7 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
         lambda r, d, q, gamma, reward_min=-1.0: (floors.append(reward_min), original(r, d, q, gamma, reward_min))[1]))
     out = tmp_path / "run"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRailObstacles-v1", learning_starts=100,
-                          collision_penalty=4.0, obstacle_fine_scale=0.01, net_arch=[32, 32])
+                          collision_penalty=4.0, obstacle_fine_scale=0.01, obstacle_shield=0.002, net_arch=[32, 32])
     train(config, out, "total_steps=200")
     assert floors and set(floors) == {-5.0}
     cfg, model, _ = load_run(out)
@@ -912,6 +913,20 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     tested = run.make_one()
     assert trained.collision_penalty == 4.0 and tested.collision_penalty == 0.0
     assert trained.obstacle_scale == tested.obstacle_scale == 0.01
+    from rlman_ms.wrappers import ObstacleShieldWrapper
+
+    def shield_of(env):
+        while not isinstance(env, ObstacleShieldWrapper):
+            if not hasattr(env, "env"):
+                return None
+            env = env.env
+        return env.margin
+
+    assert shield_of(trained) == shield_of(tested) == 0.002
+    cfg.obstacle_shield = 0.0
+    unshielded = Run(cfg, out=out).make_one()
+    assert shield_of(unshielded) is None
+    unshielded.close()
     assert model.observation_space["observation"].shape == tested.observation_space["observation"].shape
     plain = make_env("RlmanPickPlaceRailObstacles-v1", "goal", reward_mode="sparse")
     assert tested.observation_space["observation"].shape[0] == plain.observation_space["observation"].shape[0] + 7 * 3 * 3

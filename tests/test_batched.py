@@ -193,6 +193,30 @@ def test_obstacle_layout_is_what_the_env_places():
         env.close()
 
 
+def test_obstacle_shield_is_per_env(envs):
+    """shield_of over a batch: each row is that env's own safety step. Tools start 4-8 mm above
+    an obstacle, half of them holding the rail, with random actions: most rows get changed."""
+    u = envs["RlmanPickPlaceRailObstacles-v1"]
+    centre = torch.cat([uniforms(3, 2, seed=30) * 0.1 - 0.05, torch.zeros(N, 3, 1)], dim=-1)
+    size = 0.01 + uniforms(3, 3, seed=31) * 0.03
+    centre[..., 2] = rlman_ms.geometry.TABLE_TOP_Z + size[..., 2] / 2
+    tcp = centre[:, 0] + torch.cat([torch.zeros(N, 2), size[:, 0, 2:] / 2 + 0.004 + uniforms(1, seed=32) * 0.004], dim=1)
+    wrist = tcp + torch.tensor([0.0, 0.0, 0.0131])
+    rail_p = tcp - torch.tensor([0.0, 0.0, rlman_ms.geometry.RAIL_SITE_Z])
+    rail_q = rnd.sample_rail_orientation(uniforms(3, seed=33))
+    grasped = uniforms(1, seed=34)[:, 0] > 0.5
+    action = uniforms(4, seed=35) * 4 - 2
+
+    def shield(a, c, s, t, w, rp, rq, g):
+        state = dict(tcp=t, wrist=w, rail_pos=rp, rail_quat=rq, obstacle_centre=c, obstacle_size=s, grasped=g)
+        return u.shield_of(a, state, 0.002)
+
+    inputs = (action, centre, size, tcp, wrist, rail_p, rail_q, grasped)
+    check_rowwise(shield, *inputs)
+    changed = (shield(*inputs) - action.clamp(-1, 1)).abs().amax(dim=1) > 1e-4
+    assert changed.float().mean() > 0.3
+
+
 # ------------------------------------------------------------------ evaluation and rewards
 def _info_batch(env, seed: int) -> dict:
     """A batch of N infos with every key the task's evaluate() gives, per-env different values:

@@ -444,6 +444,77 @@ def test_obstacle_offset_features_measure_the_clearance_that_decides_a_collision
     plain.close()
 
 
+def test_obstacle_shield_stops_the_tool_and_a_held_rail_short_of_an_obstacle():
+    """shield_margin: driven straight down into the tallest obstacle, the tool stops short of it
+    (within a few mm, never in contact) where the plain env collides; a held rail carried over
+    the obstacle and pressed down onto it stops above it; the expert's episode, which keeps
+    clear of the obstacles, is not changed at all. Bad inputs get the task's errors."""
+    from conftest import grasp_with_expert, into_obstacle_action
+
+    margin = 0.002
+    shielded = make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True, shield_margin=margin)
+    plain = make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True)
+    u = shielded.unwrapped
+    for env in (shielded, plain):
+        env.reset(seed=0)
+    k = int(torch.argmax(u.obstacle_size[0, :, 2]))  # the obstacle into_obstacle_action drives into
+    top = (u.obstacle_centre[0, k, 2] + u.obstacle_size[0, k, 2] / 2).item()
+    plain_hit, hit, was_shielded, tip_gap = False, False, False, []
+    for _ in range(60):
+        _, _, _, _, info = plain.step(into_obstacle_action(plain.unwrapped)[0].numpy().astype(np.float32))
+        plain_hit |= bool(info["collision"])
+        _, _, _, _, info = shielded.step(into_obstacle_action(u)[0].numpy().astype(np.float32))
+        hit |= bool(info["collision"])
+        was_shielded |= bool(info["shielded"])
+        tip_gap.append(torch.linalg.norm(u.obstacle_offsets()[0, 0, k]).item())
+    assert plain_hit and not hit and was_shielded
+    # the jaws' capsule (3 mm) plus the margin: it comes down to the obstacle, not stopped far off
+    assert min(tip_gap) < 0.003 + margin + 0.0015 and u.agent.tcp_pos[0, 2].item() > top
+
+    # a held rail pressed down onto the obstacle from above
+    shielded.reset(seed=1)
+    assert grasp_with_expert(shielded)
+    k = int(torch.argmax(u.obstacle_size[0, :, 2]))
+    top = (u.obstacle_centre[0, k, 2] + u.obstacle_size[0, k, 2] / 2).item()
+    for steps, direction in ((6, lambda: torch.tensor([0.0, 0.0, 1.0])),
+                             (16, lambda: ((torch.cat([u.obstacle_centre[0, k, :2], torch.tensor([0.06])]) - u.agent.tcp_pos[0]) / u.step_size).clamp(-1, 1)),
+                             (16, lambda: torch.tensor([0.0, 0.0, -1.0]))):
+        for _ in range(steps):
+            action = torch.cat([direction(), torch.tensor([-1.0])]).numpy().astype(np.float32)
+            _, _, _, _, info = shielded.step(action)
+            assert not info["collision"] and not info["fail"]
+    assert info["is_grasped"] and info["shielded"]
+    lo, hi = u.obstacle_bounds
+    rail_bottom = u.rail.pose.p[0, 2].item()  # the rail's frame sits at its base
+    assert top < rail_bottom < top + 0.01  # lowered onto the obstacle, stopped just above it
+
+    # far from the obstacles the shield changes nothing: the expert's episode is the plain one's
+    expert = make_expert("RlmanPickPlaceRailObstacles-v1")
+    for env in (shielded, plain):
+        env.reset(seed=2)
+    for _ in range(100):
+        _, _, _, _, info = shielded.step(expert(shielded))
+        _, _, _, _, plain_info = plain.step(expert(plain))
+        assert not info["shielded"]
+        # (the two envs' earlier episodes leave PhysX differences of float rounding)
+        assert torch.allclose(u.agent.tcp_pos, plain.unwrapped.agent.tcp_pos, atol=1e-5)
+    assert info["success"] and plain_info["success"]
+
+    with pytest.raises(ValueError, match="action contains NaN"):
+        shielded.step(np.full(4, np.nan, dtype=np.float32))
+    with pytest.raises(ValueError, match="action has shape"):
+        shielded.step(np.zeros(3, dtype=np.float32))
+    with pytest.raises(ValueError, match="needs a task with obstacles"):
+        make_env("RlmanPickPlaceRail-v1", "goal", shield_margin=margin)
+    with pytest.raises(ValueError, match="needs control_mode='pd_ee_delta_pos'"):
+        make_env("RlmanPickPlaceRailObstacles-v1", "goal", shield_margin=margin, control_mode="pd_ee_delta_pose")
+    for bad in (0.0, -0.001, float("nan")):
+        with pytest.raises(ValueError, match="shield margin must be positive metres"):
+            make_env("RlmanPickPlaceRailObstacles-v1", "state", shield_margin=bad)
+    shielded.close()
+    plain.close()
+
+
 def test_collision_penalty_charges_colliding_steps_and_their_relabelled_goals():
     """collision_penalty: a step whose achieved goal has collided costs 1 + penalty, the others
     what the sparse reward gives; a relabelled goal met at a colliding step still costs the

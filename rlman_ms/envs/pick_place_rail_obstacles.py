@@ -33,6 +33,11 @@ GRASP_SWING_DEG = (0.0, -5.0, 10.0, 20.0, 30.0, 38.0)
 close; the first is the rail as it lies."""
 CONTACT_MARGIN = 0.0005
 """A tool or rail surface closer than this to an obstacle counts as a collision."""
+SHIELD_ROUNDS = 8
+"""Projections per step of shield_action (each onto the most violated clearance constraint)."""
+SHIELD_PUSH_GAP = 0.005
+"""shield_action counts a rail within this of the jaws as moved by them, as if held: the jaws
+push a rail they touch along (a tested policy pushed rails into obstacles so)."""
 PARK_POS = (0.0, 0.35, -0.5)
 """Where an obstacle with no valid placement goes (below the scene; rare)."""
 # Corner signs of the 8 pieces that tile each obstacle.
@@ -114,6 +119,13 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         self._shaft_samples = torch.arange(0.0, 0.07, 0.002, device=dev)  # 7 cm of shaft, every 2 mm
         # obstacle_offsets' points along the rail: ends, quarters, middle (offsets from its centre)
         self._rail_samples = torch.tensor([-1.0, -0.5, 0.0, 0.5, 1.0], device=dev) * self._rail_half[1]
+        # shield_action's points on the rail box's surface: 21 cross-sections along its length,
+        # each its 4 corners and 4 edge middles (offsets from the box centre, rail frame)
+        ring = torch.tensor([[sx, sz] for sx, sz in ((-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1))], device=dev)
+        along = torch.linspace(-1.0, 1.0, 21, device=dev)
+        h = self._rail_half
+        self._rail_surface = torch.stack([ring[None, :, 0].expand(21, -1) * h[0], along[:, None].expand(-1, 8) * h[1],
+                                          ring[None, :, 1].expand(21, -1) * h[2]], dim=-1).reshape(-1, 3)
 
     def _draw_uniforms(self, env_idx):
         u = super()._draw_uniforms(env_idx)
@@ -273,6 +285,57 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         lo, hi = _box_bounds(state["obstacle_centre"], state["obstacle_size"])
         nearest = torch.maximum(torch.minimum(points[:, :, None], hi[:, None]), lo[:, None])
         return nearest - points[:, :, None]
+
+    def shield_action(self, action: torch.Tensor, margin: float, rounds: int = SHIELD_ROUNDS) -> torch.Tensor:
+        """A safety layer (pd_ee_delta_pos): the action (B, 4), clipped to the action box, with
+        its tool motion changed as little as it can be so that no point of the tool (the
+        collision test's capsule model) nor, while it is held, of the rail comes within `margin`
+        metres of an obstacle at the next step, to first order (shield_of)."""
+        if self.control_mode != "pd_ee_delta_pos":
+            raise ValueError(f"shield_action models pd_ee_delta_pos tool steps; the env uses {self.control_mode!r}")
+        if not (math.isfinite(margin) and margin > 0):
+            raise ValueError(f"shield margin must be positive metres, got {margin}")
+        return self.shield_of(action, dict(self._contact_inputs(), grasped=self.is_grasped()), margin, rounds)
+
+    def shield_of(self, action: torch.Tensor, state: dict, margin: float, rounds: int = SHIELD_ROUNDS) -> torch.Tensor:
+        """shield_action's tensor part, from the collision test's inputs and `grasped` (B,). A
+        point i at clearance d_ik from obstacle k (its distance minus its radius), in direction
+        n_ik, moved by w_i * dp, keeps d_ik - w_i n_ik . dp >= margin: the tool's points move
+        with the tip (w = 1) and less up the shaft, which pivots about the RCM (w = 0 there); a
+        held rail moves with the tip, and so does one the jaws are about to push (SHIELD_PUSH_GAP),
+        any other not at all. Each round projects dp onto the
+        half-space of each env's most violated constraint; a point already within the margin is
+        pushed out. Not modelled: the rail swinging in the jaws as they close, where a pushed rail
+        turns, and the tool's lag behind its step (the margin covers some of it)."""
+        action = action.clamp(-1.0, 1.0)
+        tool_pts, tool_r = self._tool_points(state["tcp"], state["wrist"])  # (B, T, 3), (T,)
+        reach = torch.linalg.norm(self._rcm - state["tcp"], dim=-1, keepdim=True).clamp_min(1e-6)
+        tool_w = (torch.linalg.norm(self._rcm - tool_pts, dim=-1) / reach).clamp(0.0, 1.0)
+        centre, axes, _ = self._rail_box(state["rail_pos"], state["rail_quat"])
+        rail_pts = centre[:, None] + (axes[:, None] @ self._rail_surface[None, :, :, None])[..., 0]  # (B, R, 3)
+        # the jaws carry a held rail, and push one they touch (or nearly: within a step) along
+        local = ((tool_pts[:, :6] - centre[:, None])[..., None, :] @ axes[:, None])[..., 0, :]  # jaw points, rail frame
+        jaw_gap = torch.linalg.norm((local.abs() - self._rail_half).clamp_min(0.0), dim=-1) - tool_r[:6]
+        moves_rail = state["grasped"] | (jaw_gap.amin(dim=1) < SHIELD_PUSH_GAP)
+        rail_w = moves_rail.to(tool_w)[:, None].expand(-1, rail_pts.shape[1])
+        points = torch.cat([tool_pts, rail_pts], dim=1)
+        radii = torch.cat([tool_r, torch.zeros(rail_pts.shape[1], dtype=tool_r.dtype, device=tool_r.device)])
+        weight = torch.cat([tool_w, rail_w], dim=1)[:, :, None]  # (B, P, 1)
+        lo, hi = _box_bounds(state["obstacle_centre"], state["obstacle_size"])
+        offset = torch.maximum(torch.minimum(points[:, :, None], hi[:, None]), lo[:, None]) - points[:, :, None]
+        dist = torch.linalg.norm(offset, dim=-1)  # (B, P, K)
+        slack = dist - radii[None, :, None] - margin  # how far each pair may close
+        moving = (weight > 0.05) & (dist > 1e-9)  # a point inside an obstacle has no direction
+        normal = (offset / dist[..., None].clamp_min(1e-9) * weight[..., None]).flatten(1, 2)  # w_i n_ik, (B, P*K, 3)
+        slack = torch.where(moving, slack, torch.full_like(slack, math.inf)).flatten(1)
+        dp = action[:, :3] * self.step_size
+        for _ in range(rounds):
+            violation = (normal * dp[:, None]).sum(-1) - slack  # (B, P*K)
+            worst = violation.argmax(dim=1, keepdim=True)
+            v = violation.gather(1, worst)[:, 0]
+            n = normal.gather(1, worst[..., None].expand(-1, -1, 3))[:, 0]
+            dp = dp - torch.where(v > 0, v / (n * n).sum(-1).clamp_min(1e-9), torch.zeros_like(v))[:, None] * n
+        return torch.cat([(dp / self.step_size).clamp(-1.0, 1.0), action[:, 3:]], dim=1)
 
     def _contact_inputs(self) -> dict:
         rail = self.rail.pose
