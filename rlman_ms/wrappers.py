@@ -97,7 +97,8 @@ class ObstacleShieldWrapper(gym.Wrapper):
     metres of an obstacle (the task's clearance model, batched over num_envs). The policy then
     learns and is tested in the shielded task: it is part of the controller, like a clip.
     info["shielded"] (num_envs,) says where the step's action was changed by more than
-    rounding. Wrap the ManiSkill env itself (below observation and goal wrappers)."""
+    rounding. Wrap the ManiSkill env itself (below observation and goal wrappers); a RecordEpisode
+    under it records the actions the task executed, so its trajectories replay without the layer."""
 
     CHANGED = 1e-4  # action units (0.5 um of tool motion)
 
