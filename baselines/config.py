@@ -95,7 +95,7 @@ COMMON = {
     "obstacle_fine_scale": Param(0.0, FLOAT, "goal policies on the obstacles: metres of the tool's and rail's "
                                  "obstacle offset features (0: none)", check=non_negative),
     "obstacle_shield": Param(0.0, FLOAT, "the obstacles task: metres of the safety layer's clearance, every env's actions "
-                             "keep the tool and a held rail that far from the obstacles (0: none)", check=non_negative),
+                             "keep the tool and a rail it holds or pushes that far from the obstacles (0: none)", check=non_negative),
     "continue_from_label": Param(None, STR + NONE, "a stage: train on from the finished run of this label (same seed and setting)"),
     "report": Param(True, BOOL, "a row of results/REPORT.md (false for the earlier stages of a staged run)"),
 }

@@ -432,8 +432,8 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
     obstacle_scale: GoalEnvWrapper's;
     fail_ends_episode: with ignore_terminations, a fail still ends the episode (_SingleEnv._flags);
     shield_margin (metres; the obstacles task in pd_ee_delta_pos): every action passes through
-    rlman_ms.wrappers.ObstacleShieldWrapper, which keeps the tool and a held rail that far from
-    the obstacles."""
+    rlman_ms.wrappers.ObstacleShieldWrapper, which keeps the tool and a rail it holds or pushes
+    that far from the obstacles."""
     if kind not in KINDS:
         raise ValueError(f"unknown env kind {kind!r}; expected one of {KINDS}")
     if reward_threshold is not None and kind != "goal":  # refused before an env is built

@@ -93,7 +93,7 @@ class EndoscopeGreyWrapper(gym.ObservationWrapper):
 class ObstacleShieldWrapper(gym.Wrapper):
     """A safety layer for RlmanPickPlaceRailObstacles-v1 in pd_ee_delta_pos: every action passes
     through the task's shield_action(action, margin) before the step, which changes its tool
-    motion as little as it can so that neither the tool nor a held rail comes within `margin`
+    motion as little as it can so that neither the tool nor a rail it holds or pushes comes within `margin`
     metres of an obstacle (the task's clearance model, batched over num_envs). The policy then
     learns and is tested in the shielded task: it is part of the controller, like a clip.
     info["shielded"] (num_envs,) says where the step's action was changed by more than

@@ -289,7 +289,7 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
     def shield_action(self, action: torch.Tensor, margin: float, rounds: int = SHIELD_ROUNDS) -> torch.Tensor:
         """A safety layer (pd_ee_delta_pos): the action (B, 4), clipped to the action box, with
         its tool motion changed as little as it can be so that no point of the tool (the
-        collision test's capsule model) nor, while it is held, of the rail comes within `margin`
+        collision test's capsule model) nor of a rail the jaws hold or push comes within `margin`
         metres of an obstacle at the next step, to first order (shield_of)."""
         if self.control_mode != "pd_ee_delta_pos":
             raise ValueError(f"shield_action models pd_ee_delta_pos tool steps; the env uses {self.control_mode!r}")
