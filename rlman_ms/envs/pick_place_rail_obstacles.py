@@ -56,6 +56,12 @@ def _points_to_aabb_dist(points: torch.Tensor, lo: torch.Tensor, hi: torch.Tenso
     return torch.linalg.norm(gap, dim=-1)
 
 
+def _offsets_to_aabb(points: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """Offsets (B, N, K, 3) from points (B, N, 3) to the nearest point of each box (B, K, 3); 0 inside."""
+    p = points[:, :, None]
+    return torch.maximum(torch.minimum(p, hi[:, None]), lo[:, None]) - p
+
+
 def _obb_aabb_overlap(centre, axes, half, lo, hi, margin) -> torch.Tensor:
     """Separating-axis test of oriented boxes (B, 3), (B, 3, 3) columns, (3,) against AABBs
     (B, K, 3) grown by margin: (B, K) True where they overlap. All 15 axes at once."""
@@ -283,8 +289,7 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         rail_pts = centre[:, None] + axes[:, None, :, 1] * self._rail_samples[None, :, None]  # (B, 5, 3)
         points = torch.cat([state["tcp"][:, None], state["wrist"][:, None], rail_pts], dim=1)
         lo, hi = _box_bounds(state["obstacle_centre"], state["obstacle_size"])
-        nearest = torch.maximum(torch.minimum(points[:, :, None], hi[:, None]), lo[:, None])
-        return nearest - points[:, :, None]
+        return _offsets_to_aabb(points, lo, hi)
 
     def shield_action(self, action: torch.Tensor, margin: float, rounds: int = SHIELD_ROUNDS) -> torch.Tensor:
         """A safety layer (pd_ee_delta_pos): the action (B, 4), clipped to the action box, with
@@ -322,7 +327,7 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         radii = torch.cat([tool_r, torch.zeros(rail_pts.shape[1], dtype=tool_r.dtype, device=tool_r.device)])
         weight = torch.cat([tool_w, rail_w], dim=1)[:, :, None]  # (B, P, 1)
         lo, hi = _box_bounds(state["obstacle_centre"], state["obstacle_size"])
-        offset = torch.maximum(torch.minimum(points[:, :, None], hi[:, None]), lo[:, None]) - points[:, :, None]
+        offset = _offsets_to_aabb(points, lo, hi)
         dist = torch.linalg.norm(offset, dim=-1)  # (B, P, K)
         slack = dist - radii[None, :, None] - margin  # how far each pair may close
         moving = (weight > 0.05) & (dist > 1e-9)  # a point inside an obstacle has no direction
