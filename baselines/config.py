@@ -96,6 +96,8 @@ COMMON = {
                                  "obstacle offset features (0: none)", check=non_negative),
     "obstacle_shield": Param(0.0, FLOAT, "the obstacles task: metres of the safety layer's clearance, every env's actions "
                              "keep the tool and a rail it holds or pushes that far from the obstacles (0: none)", check=non_negative),
+    "obstacle_shield_climb": Param(False, BOOL, "the safety layer (obstacle_shield > 0) turns the horizontal motion it "
+                                   "takes away into a rise: a push against an obstacle's side lifts over it"),
     "continue_from_label": Param(None, STR + NONE, "a stage: train on from the finished run of this label (same seed and setting)"),
     "report": Param(True, BOOL, "a row of results/REPORT.md (false for the earlier stages of a staged run)"),
 }
@@ -186,6 +188,8 @@ def _common_checks(cfg: dict) -> list[str]:
         errors.append(f"demos: no such file {cfg['demos']!r}")
     if cfg["views"] != "endoscope" and cfg["env_id"] != "RlmanReachTarget-v1":
         errors.append("views: only RlmanReachTarget-v1 has views")
+    if cfg["obstacle_shield_climb"] and not cfg["obstacle_shield"]:
+        errors.append("obstacle_shield_climb: needs obstacle_shield > 0, the safety layer it changes")
     return errors
 
 

@@ -426,14 +426,15 @@ def _state_len(states) -> int:
 def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ignore_terminations: bool = False,
              render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = FINE_SCALE,
              fail_ends_episode: bool = False, reward_threshold: Optional[float] = None, collision_penalty: float = 0.0,
-             obstacle_scale: Optional[float] = None, shield_margin: Optional[float] = None, **env_kwargs) -> gym.Env:
+             obstacle_scale: Optional[float] = None, shield_margin: Optional[float] = None, shield_climb: bool = False,
+             **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
     reward_mode, randomization, volume, grasp_mode, ... fine_scale, reward_threshold, collision_penalty,
     obstacle_scale: GoalEnvWrapper's;
     fail_ends_episode: with ignore_terminations, a fail still ends the episode (_SingleEnv._flags);
     shield_margin (metres; the obstacles task in pd_ee_delta_pos): every action passes through
     rlman_ms.wrappers.ObstacleShieldWrapper, which keeps the tool and a rail it holds or pushes
-    that far from the obstacles."""
+    that far from the obstacles; shield_climb: a push against an obstacle's side rises over it."""
     if kind not in KINDS:
         raise ValueError(f"unknown env kind {kind!r}; expected one of {KINDS}")
     if reward_threshold is not None and kind != "goal":  # refused before an env is built
@@ -450,8 +451,10 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
     if kind != "image" and render_mode is None:
         env_kwargs.setdefault("render_backend", "none")  # no Vulkan device needed for state-only work
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
+    if shield_climb and shield_margin is None:
+        raise ValueError("shield_climb is the safety layer's: give shield_margin too")
     if shield_margin is not None:
-        env = ObstacleShieldWrapper(env, shield_margin)
+        env = ObstacleShieldWrapper(env, shield_margin, climb=shield_climb)
     if kind == "goal":
         env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode, reward_threshold, collision_penalty,
                              obstacle_scale)

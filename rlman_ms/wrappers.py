@@ -97,12 +97,14 @@ class ObstacleShieldWrapper(gym.Wrapper):
     metres of an obstacle (the task's clearance model, batched over num_envs). The policy then
     learns and is tested in the shielded task: it is part of the controller, like a clip.
     info["shielded"] (num_envs,) says where the step's action was changed by more than
-    rounding. Wrap the ManiSkill env itself (below observation and goal wrappers); a RecordEpisode
-    under it records the actions the task executed, so its trajectories replay without the layer."""
+    rounding. With climb=True a push against an obstacle's side turns into a rise over it
+    (shield_action's climb). Wrap the ManiSkill env itself (below observation and goal wrappers);
+    a RecordEpisode under it records the actions the task executed, so its trajectories replay
+    without the layer."""
 
     CHANGED = 1e-4  # action units (0.5 um of tool motion)
 
-    def __init__(self, env: gym.Env, margin: float):
+    def __init__(self, env: gym.Env, margin: float, climb: bool = False):
         super().__init__(env)
         base = env.unwrapped
         if not hasattr(base, "shield_action"):
@@ -113,6 +115,7 @@ class ObstacleShieldWrapper(gym.Wrapper):
         if not (np.isfinite(margin) and margin > 0):
             raise ValueError(f"shield margin must be positive metres, got {margin!r}")
         self.margin = float(margin)
+        self.climb = bool(climb)
 
     def step(self, action):
         base = self.env.unwrapped
@@ -120,7 +123,7 @@ class ObstacleShieldWrapper(gym.Wrapper):
         if isinstance(checked, dict):
             raise ValueError("ObstacleShieldWrapper takes plain actions, not a dict with a control_mode")
         batched = checked.reshape(base.num_envs, -1)
-        safe = base.shield_action(batched, self.margin)
+        safe = base.shield_action(batched, self.margin, climb=self.climb)
         shielded = (safe - batched.clamp(-1.0, 1.0)).abs().amax(dim=1) > self.CHANGED
         obs, reward, terminated, truncated, info = self.env.step(safe.reshape(checked.shape))
         info["shielded"] = shielded

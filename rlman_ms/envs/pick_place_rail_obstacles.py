@@ -291,18 +291,22 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         lo, hi = _box_bounds(state["obstacle_centre"], state["obstacle_size"])
         return _offsets_to_aabb(points, lo, hi)
 
-    def shield_action(self, action: torch.Tensor, margin: float, rounds: int = SHIELD_ROUNDS) -> torch.Tensor:
+    def shield_action(self, action: torch.Tensor, margin: float, rounds: int = SHIELD_ROUNDS,
+                      climb: bool = False) -> torch.Tensor:
         """A safety layer (pd_ee_delta_pos): the action (B, 4), clipped to the action box, with
         its tool motion changed as little as it can be so that no point of the tool (the
         collision test's capsule model) nor of a rail the jaws hold or push comes within `margin`
-        metres of an obstacle at the next step, to first order (shield_of)."""
+        metres of an obstacle at the next step, to first order (shield_of). With `climb`, the
+        horizontal motion it takes away comes back as a rise: a push against an obstacle's
+        side lifts the tool (and a held rail) until it passes over the top."""
         if self.control_mode != "pd_ee_delta_pos":
             raise ValueError(f"shield_action models pd_ee_delta_pos tool steps; the env uses {self.control_mode!r}")
         if not (math.isfinite(margin) and margin > 0):
             raise ValueError(f"shield margin must be positive metres, got {margin}")
-        return self.shield_of(action, dict(self._contact_inputs(), grasped=self.is_grasped()), margin, rounds)
+        return self.shield_of(action, dict(self._contact_inputs(), grasped=self.is_grasped()), margin, rounds, climb)
 
-    def shield_of(self, action: torch.Tensor, state: dict, margin: float, rounds: int = SHIELD_ROUNDS) -> torch.Tensor:
+    def shield_of(self, action: torch.Tensor, state: dict, margin: float, rounds: int = SHIELD_ROUNDS,
+                  climb: bool = False) -> torch.Tensor:
         """shield_action's tensor part, from the collision test's inputs and `grasped` (B,). A
         point i at clearance d_ik from obstacle k (its distance minus its radius), in direction
         n_ik, moved by w_i * dp, keeps d_ik - w_i n_ik . dp >= margin: the tool's points move
@@ -310,8 +314,11 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         held rail moves with the tip, and so does one the jaws are about to push (SHIELD_PUSH_GAP),
         any other not at all. Each round projects dp onto the
         half-space of each env's most violated constraint; a point already within the margin is
-        pushed out. Not modelled: the rail swinging in the jaws as they close, where a pushed rail
-        turns, and the tool's lag behind its step (the margin covers some of it)."""
+        pushed out. With `climb`, the horizontal length the rounds took off dp is added to its
+        rise and the rounds run again: the obstacles stand on the table, so up is the one way
+        past a side that always exists. Not modelled: the rail swinging in the jaws as they
+        close, where a pushed rail turns, and the tool's lag behind its step (the margin covers
+        some of it)."""
         action = action.clamp(-1.0, 1.0)
         tool_pts, tool_r = self._tool_points(state["tcp"], state["wrist"])  # (B, T, 3), (T,)
         reach = torch.linalg.norm(self._rcm - state["tcp"], dim=-1, keepdim=True).clamp_min(1e-6)
@@ -333,14 +340,26 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         moving = (weight > 0.05) & (dist > 1e-9)  # a point inside an obstacle has no direction
         normal = (offset / dist[..., None].clamp_min(1e-9) * weight[..., None]).flatten(1, 2)  # w_i n_ik, (B, P*K, 3)
         slack = torch.where(moving, slack, torch.full_like(slack, math.inf)).flatten(1)
-        dp = action[:, :3] * self.step_size
+        wanted = action[:, :3] * self.step_size
+        dp = self._project_step(wanted, normal, slack, rounds)
+        if climb:
+            blocked = torch.linalg.norm((wanted - dp)[:, :2], dim=-1)
+            rise = torch.minimum(dp[:, 2] + blocked, torch.full_like(blocked, self.step_size))  # within the action box
+            dp = self._project_step(torch.cat([dp[:, :2], torch.maximum(dp[:, 2], rise)[:, None]], dim=1),
+                                    normal, slack, rounds)
+        return torch.cat([(dp / self.step_size).clamp(-1.0, 1.0), action[:, 3:]], dim=1)
+
+    @staticmethod
+    def _project_step(dp: torch.Tensor, normal: torch.Tensor, slack: torch.Tensor, rounds: int) -> torch.Tensor:
+        """Each round projects the steps dp (B, 3) onto the half-space n . dp <= slack of each
+        env's most violated constraint (normal (B, C, 3), slack (B, C))."""
         for _ in range(rounds):
-            violation = (normal * dp[:, None]).sum(-1) - slack  # (B, P*K)
+            violation = (normal * dp[:, None]).sum(-1) - slack  # (B, C)
             worst = violation.argmax(dim=1, keepdim=True)
             v = violation.gather(1, worst)[:, 0]
             n = normal.gather(1, worst[..., None].expand(-1, -1, 3))[:, 0]
             dp = dp - torch.where(v > 0, v / (n * n).sum(-1).clamp_min(1e-9), torch.zeros_like(v))[:, None] * n
-        return torch.cat([(dp / self.step_size).clamp(-1.0, 1.0), action[:, 3:]], dim=1)
+        return dp
 
     def _contact_inputs(self) -> dict:
         rail = self.rail.pose
