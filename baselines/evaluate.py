@@ -5,6 +5,7 @@ with a video of the first few episodes.
     python -m baselines.evaluate RUN --randomization E6 --volume test
     python -m baselines.evaluate RUN --episodes 100 --video 0 --failure-videos 5
     python -m baselines.evaluate RUN --episodes 100 --video 0 --seed 2000000 --obstacle-shield 0.002
+    python -m baselines.evaluate RUN --episodes 100 --video 0 --obstacle-shield 0.002 --obstacle-shield-climb
     python -m baselines.evaluate RUN --episodes 0 --video 0 --demo-starts 10,20,40,70 --demo-episodes 20
 
 Writes <out>/eval.json (summary), <out>/episodes.csv and <out>/video_<seed>.mp4; with
@@ -101,6 +102,8 @@ def main(argv=None):
                    help="steps a demo-start episode lasts past the demo's end (default: the run's curriculum_hold, else 50)")
     p.add_argument("--obstacle-shield", type=float, default=None, metavar="METRES",
                    help="test through the obstacle safety layer with this clearance, 0 without one (default: as the run trained)")
+    p.add_argument("--obstacle-shield-climb", action=argparse.BooleanOptionalAction, default=None,
+                   help="the safety layer with (or --no-: without) its climb (default: as the run trained)")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE * 3, help="first test seed")
     p.add_argument("--out", default=None, help="default: <run>/eval")
     a = p.parse_args(argv)
@@ -126,6 +129,12 @@ def evaluate_run(a) -> dict:
         cfg.eval_volume = a.volume
     if a.obstacle_shield is not None:
         cfg.obstacle_shield = a.obstacle_shield
+    if a.obstacle_shield_climb is not None:
+        cfg.obstacle_shield_climb = a.obstacle_shield_climb
+    if not getattr(cfg, "obstacle_shield", 0.0):
+        if a.obstacle_shield_climb:
+            raise RunError("--obstacle-shield-climb changes the safety layer: test with --obstacle-shield > 0")
+        cfg.obstacle_shield_climb = False  # no layer, no climb
     run = Run(cfg, out=a.run)
     if a.binary_jaw and run.wrap_env is not BinaryJawActions:  # a run that trained with it has it already
         inner = run.wrap_env
@@ -150,6 +159,7 @@ def evaluate_run(a) -> dict:
     rows = evaluate(predict, lambda: run.make_one(cfg.eval_volume), a.episodes, seed_base=a.seed) if a.episodes else []
     summary = dict(run=str(a.run), env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
                    obstacle_shield=getattr(cfg, "obstacle_shield", 0.0),
+                   obstacle_shield_climb=getattr(cfg, "obstacle_shield_climb", False),
                    binary_jaw=bool(a.binary_jaw or getattr(cfg, "binary_jaw", False)), **(summarise(rows) if rows else {}))
     if rows:
         atomic_write_csv(out / "episodes.csv", rows)

@@ -888,8 +888,8 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     """collision_penalty: the training envs (and with them HER's relabelling and the demo buffer)
     charge it, the test envs do not, and the critic's targets are clipped to what it allows.
     obstacle_fine_scale: the obstacle offset features reach every env, the tests' too, and the
-    saved policy takes them. obstacle_shield: every env acts through the safety layer, and a test
-    with obstacle_shield 0 (baselines.evaluate --obstacle-shield 0) acts without it."""
+    saved policy takes them. obstacle_shield (and its climb): every env acts through the safety
+    layer, and a test with obstacle_shield 0 (baselines.evaluate --obstacle-shield 0) acts without it."""
     from baselines.algos.ddpg_her import DDPGDemo, configure_envs
     from baselines.run import Run
     from rlman_ms.learning import GoalEnvWrapper, make_env
@@ -900,7 +900,8 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
         lambda r, d, q, gamma, reward_min=-1.0: (floors.append(reward_min), original(r, d, q, gamma, reward_min))[1]))
     out = tmp_path / "run"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRailObstacles-v1", learning_starts=100,
-                          collision_penalty=4.0, obstacle_fine_scale=0.01, obstacle_shield=0.002, net_arch=[32, 32])
+                          collision_penalty=4.0, obstacle_fine_scale=0.01, obstacle_shield=0.002, obstacle_shield_climb=True,
+                          net_arch=[32, 32])
     train(config, out, "total_steps=200")
     assert floors and set(floors) == {-5.0}
     cfg, model, _ = load_run(out)
@@ -920,10 +921,10 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
             if not hasattr(env, "env"):
                 return None
             env = env.env
-        return env.margin
+        return env.margin, env.climb
 
-    assert shield_of(trained) == shield_of(tested) == 0.002
-    cfg.obstacle_shield = 0.0
+    assert shield_of(trained) == shield_of(tested) == (0.002, True)
+    cfg.obstacle_shield, cfg.obstacle_shield_climb = 0.0, False
     unshielded = Run(cfg, out=out).make_one()
     assert shield_of(unshielded) is None
     unshielded.close()
@@ -933,6 +934,11 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     plain.close()
     venv.close()
     tested.close()
+    from baselines.evaluate import main as evaluate
+    ev = evaluate([str(out), "--episodes", "1", "--video", "0", "--obstacle-shield", "0", "--out", str(tmp_path / "ev")])
+    assert (ev["obstacle_shield"], ev["obstacle_shield_climb"]) == (0.0, False)
+    with pytest.raises(SystemExit, match="--obstacle-shield-climb changes the safety layer"):
+        evaluate([str(out), "--episodes", "1", "--video", "0", "--obstacle-shield", "0", "--obstacle-shield-climb"])
 
 
 def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):

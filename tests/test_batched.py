@@ -207,14 +207,23 @@ def test_obstacle_shield_is_per_env(envs):
     grasped = uniforms(1, seed=34)[:, 0] > 0.5
     action = uniforms(4, seed=35) * 4 - 2
 
-    def shield(a, c, s, t, w, rp, rq, g):
+    def shield(a, c, s, t, w, rp, rq, g, climb=False):
         state = dict(tcp=t, wrist=w, rail_pos=rp, rail_quat=rq, obstacle_centre=c, obstacle_size=s, grasped=g)
-        return u.shield_of(a, state, 0.002)
+        return u.shield_of(a, state, 0.002, climb=climb)
 
     inputs = (action, centre, size, tcp, wrist, rail_p, rail_q, grasped)
     check_rowwise(shield, *inputs)
     changed = (shield(*inputs) - action.clamp(-1, 1)).abs().amax(dim=1) > 1e-4
     assert changed.float().mean() > 0.3
+    # the climb, with the tools 4-8 mm beside an obstacle's -x side, below its top, pushed into it
+    side = centre[:, 0] - torch.cat([size[:, 0, :1] / 2 + 0.004 + uniforms(1, seed=36) * 0.004, torch.zeros(N, 1),
+                                     size[:, 0, 2:] / 4], dim=1)
+    pushed = torch.cat([torch.ones(N, 1), uniforms(3, seed=37) * 2 - 1], dim=1)
+    beside = (pushed, centre, size, side, side + torch.tensor([0.0, 0.0, 0.0131]),
+              side - torch.tensor([0.0, 0.0, rlman_ms.geometry.RAIL_SITE_Z]), rail_q, grasped)
+    climbing = lambda *a: shield(*a, climb=True)  # noqa: E731
+    check_rowwise(climbing, *beside)
+    assert (climbing(*beside)[:, 2] > shield(*beside)[:, 2] + 0.05).float().mean() > 0.3
 
 
 # ------------------------------------------------------------------ evaluation and rewards

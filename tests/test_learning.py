@@ -515,6 +515,55 @@ def test_obstacle_shield_stops_the_tool_and_a_held_rail_short_of_an_obstacle():
     plain.close()
 
 
+def test_obstacle_shield_climb_lifts_a_push_against_an_obstacle_over_it():
+    """shield_climb: the tool pushed level against the middle of the tallest obstacle's side,
+    straight at it, stays stuck beside it with the plain layer (no sideways motion is left) and,
+    with the climb, rises over its top and comes down its far side's column, never in contact.
+    The expert's episode, which the layer never changes, succeeds with the climb too."""
+    outcomes = {}
+    for climb in (False, True):
+        env = make_env("RlmanPickPlaceRailObstacles-v1", "goal", ignore_terminations=True, shield_margin=0.002,
+                       shield_climb=climb)
+        u = env.unwrapped
+        env.reset(seed=0)
+        k = int(torch.argmax(u.obstacle_size[0, :, 2]))
+        lo, hi = (b[0, k] for b in u.obstacle_bounds)
+        top = hi[2].item()
+        front = torch.tensor([lo[0].item() - 0.02, (lo[1] + hi[1]).item() / 2, lo[2].item() + 0.015])
+        collided = False
+
+        def step(direction):
+            nonlocal collided
+            _, _, _, _, info = env.step(torch.cat([direction, torch.tensor([1.0])]).numpy().astype(np.float32))
+            collided |= bool(info["collision"])
+            return info
+
+        # over the obstacle's top, then down in front of its -x side, 1.5 cm above the table
+        for target, steps in (((u.agent.tcp_pos[0, 0], u.agent.tcp_pos[0, 1], top + 0.03), 15),
+                              ((front[0], front[1], top + 0.03), 30), (tuple(front), 20)):
+            for _ in range(steps):
+                step(((torch.tensor(target) - u.agent.tcp_pos[0]) / u.step_size).clamp(-1, 1))
+        assert torch.linalg.norm(u.agent.tcp_pos[0] - front) < 0.003
+        for _ in range(30):  # full speed along +x, through the obstacle
+            info = step(torch.tensor([1.0, 0.0, 0.0]))
+        outcomes[climb] = (collided, u.agent.tcp_pos[0, 0].item() - hi[0].item(), u.agent.tcp_pos[0, 2].item() - top,
+                           bool(info["shielded"]))
+        if climb:
+            expert = make_expert("RlmanPickPlaceRailObstacles-v1")
+            env.reset(seed=2)
+            for _ in range(100):
+                _, _, _, _, info = env.step(expert(env))
+                assert not info["shielded"]
+            assert info["success"]
+        env.close()
+    collided, past_far_side, above_top, shielded = outcomes[False]
+    assert not collided and past_far_side < -0.01 and above_top < -0.005 and shielded  # held beside it, pushing on
+    collided, past_far_side, above_top, shielded = outcomes[True]
+    assert not collided and past_far_side > 0.05 and above_top > 0.004 and not shielded  # over it and on
+    with pytest.raises(ValueError, match="shield_climb is the safety layer's"):
+        make_env("RlmanPickPlaceRailObstacles-v1", "goal", shield_climb=True)
+
+
 def test_collision_penalty_charges_colliding_steps_and_their_relabelled_goals():
     """collision_penalty: a step whose achieved goal has collided costs 1 + penalty, the others
     what the sparse reward gives; a relabelled goal met at a colliding step still costs the
