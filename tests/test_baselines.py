@@ -888,7 +888,8 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     """collision_penalty: the training envs (and with them HER's relabelling and the demo buffer)
     charge it, the test envs do not, and the critic's targets are clipped to what it allows.
     obstacle_fine_scale: the obstacle offset features reach every env, the tests' too, and the
-    saved policy takes them. obstacle_shield (and its climb): every env acts through the safety
+    saved policy takes them. her_keep_conditions: the run's HER keeps the goal's conditions.
+    obstacle_shield (and its climb): every env acts through the safety
     layer, and a test with obstacle_shield 0 (baselines.evaluate --obstacle-shield 0) acts without it."""
     from baselines.algos.ddpg_her import DDPGDemo, configure_envs
     from baselines.run import Run
@@ -901,10 +902,12 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     out = tmp_path / "run"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRailObstacles-v1", learning_starts=100,
                           collision_penalty=4.0, obstacle_fine_scale=0.01, obstacle_shield=0.002, obstacle_shield_climb=True,
-                          net_arch=[32, 32])
+                          her_keep_conditions=True, net_arch=[32, 32])
     train(config, out, "total_steps=200")
     assert floors and set(floors) == {-5.0}
     cfg, model, _ = load_run(out)
+    from baselines.algos.ddpg_her import ConditionKeepingHerBuffer
+    assert type(model.replay_buffer) is ConditionKeepingHerBuffer and model.replay_buffer.flags_from == 3
     run = Run(cfg, out=out)
     configure_envs(run)
     venv = run.make_venv(seed=0)
@@ -939,6 +942,49 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     assert (ev["obstacle_shield"], ev["obstacle_shield_climb"]) == (0.0, False)
     with pytest.raises(SystemExit, match="--obstacle-shield-climb changes the safety layer"):
         evaluate([str(out), "--episodes", "1", "--video", "0", "--obstacle-shield", "0", "--obstacle-shield-climb"])
+
+
+def test_her_keep_conditions_relabels_the_goal_point_only():
+    """her_keep_conditions: a rail carried by another post than its grasp site (grasped_at_site
+    0 all episode) meets some of plain HER's relabelled goals, which copy that 0, and none of the
+    condition-keeping ones, which still ask for 1; an episode held at the site meets both's."""
+    from types import SimpleNamespace
+
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from baselines.algos.ddpg_her import ConditionKeepingHerBuffer, her_buffer
+    from rlman_ms.learning import make_env
+
+    venv = DummyVecEnv([lambda: make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse")])
+    cls, kwargs = her_buffer(SimpleNamespace(n_sampled_goal=4, her_keep_conditions=True), venv)
+    assert cls is ConditionKeepingHerBuffer and kwargs["flags_from"] == 3  # point (3), then grasped_at_site
+    assert her_buffer(SimpleNamespace(n_sampled_goal=4, her_keep_conditions=False), venv)[0] is HerReplayBuffer
+    obs_dim = venv.observation_space["observation"].shape[0]
+    desired = np.array([0.05, 0.0, 0.02, 1.0], dtype=np.float32)
+    met = {}
+    for at_site in (0.0, 1.0):
+        buffers = {"plain": HerReplayBuffer(100, venv.observation_space, venv.action_space, env=venv, n_envs=1,
+                                            n_sampled_goal=4, goal_selection_strategy="future"),
+                   "keep": cls(100, venv.observation_space, venv.action_space, env=venv, n_envs=1, **kwargs)}
+        for buf in buffers.values():
+            for t in range(20):  # the site carried 2 mm a step along x
+                achieved = [np.array([0.002 * (t + k), 0.0, 0.02, at_site], dtype=np.float32) for k in (0, 1)]
+                obs = [dict(observation=np.zeros((1, obs_dim), np.float32), achieved_goal=a[None], desired_goal=desired[None])
+                       for a in achieved]
+                buf.add(obs[0], obs[1], np.zeros((1, 4), np.float32), np.array([-1.0]), np.array([t == 19]),
+                        [{"TimeLimit.truncated": t == 19}])
+        np.random.seed(0)
+        for name, buf in buffers.items():
+            batch = buf.sample(400)
+            relabelled = (batch.observations["desired_goal"][:, :3] != torch.as_tensor(desired[:3])).any(dim=1)
+            assert relabelled.float().mean() > 0.5  # HER's 4 of 5
+            if name == "keep":
+                assert (batch.observations["desired_goal"][:, 3] == 1.0).all()
+            met[name, at_site] = int((batch.rewards[relabelled] == 0).sum())
+    assert met["plain", 0.0] > 20 and met["keep", 0.0] == 0
+    assert met["plain", 1.0] > 20 and met["keep", 1.0] > 20
+    venv.close()
 
 
 def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):

@@ -10,6 +10,8 @@ td3: TD3 instead of DDPG (twin critics, delayed actor, target smoothing). critic
 LayerNorm after each of the critic's hidden layers (RLPD, Ball et al. 2023), which bounds the
 critic's values on actions far from the data it was fitted on. collision_penalty: the obstacles'
 training reward charges a colliding step 1 + collision_penalty (rlman_ms.learning.GoalEnvWrapper).
+her_keep_conditions: HER relabels the goal's point (and direction) only, its conditions stay asked
+(ConditionKeepingHerBuffer).
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
 training control mode with ManiSkill's replay tool first (into <run>/demos/).
@@ -73,6 +75,8 @@ PARAMS = {
     "binary_jaw": Param(False, BOOL, "the jaw action as a switch, in training and tests: below 0 closes fully, else opens (BinaryJawActions)"),
     "bc_pretrain_steps": Param(0, INT, "BC (actor) and TD (critic) updates on the demos before the first env step", check=non_negative),
     "n_sampled_goal": Param(4, INT, "HER: relabelled goals per transition", check=positive),
+    "her_keep_conditions": Param(False, BOOL, "HER relabels the goal's point (and direction) only: a relabelled goal still "
+                                 "asks the task's conditions (e.g. the rail held at its grasp site), not the future step's"),
     "train_freq": Param(10, INT, "env steps between updates", check=positive),
     "gradient_steps": Param(4, INT, "updates each time (0.4 per env step, as in HER)", check=positive),
     "net_arch": Param([256, 256, 256], (list,), "actor and critic layers"),
@@ -268,6 +272,31 @@ class DDPGDemo(TD3):
             self.logger.record("train/q_filter_pass", np.mean(kept))
 
 
+class ConditionKeepingHerBuffer(HerReplayBuffer):
+    """HER ("future") that relabels the desired goal's point (and direction) only: the goal's
+    conditions (rlman_ms.learning: the flags from index flags_from on) stay 1, as every task
+    goal asks them, so a relabelled goal counts as met only where they hold too. Plain HER copies
+    the future step's flags, so a rail carried by another post than its grasp site meets the goals
+    it relabels (grasped_at_site 0 asked, 0 achieved), which the tests never count."""
+
+    def __init__(self, *args, flags_from: int, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.flags_from = int(flags_from)
+
+    def _sample_goals(self, batch_indices: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
+        goals = super()._sample_goals(batch_indices, env_indices).copy()
+        goals[..., self.flags_from:] = 1.0
+        return goals
+
+
+def her_buffer(cfg, venv) -> tuple[type, dict]:
+    """The replay buffer class and its kwargs (past SB3's own) for the run's HER."""
+    kwargs = dict(n_sampled_goal=cfg.n_sampled_goal, goal_selection_strategy="future")
+    if cfg.her_keep_conditions:
+        return ConditionKeepingHerBuffer, dict(kwargs, flags_from=venv.get_attr("_flags_from")[0])
+    return HerReplayBuffer, kwargs
+
+
 def load(path, venv, cfg):
     return DDPGDemo.load(path, env=venv, device="cpu")
 
@@ -283,8 +312,9 @@ def demo_buffer(path, run, venv, n_sampled_goal: int) -> HerReplayBuffer:
     tr = load_goal_transitions(path, probe)
     probe.close()
     n = len(tr["action"])
-    buf = HerReplayBuffer(n + 1, venv.observation_space, venv.action_space, env=venv, device="cpu", n_envs=1,
-                          n_sampled_goal=n_sampled_goal, goal_selection_strategy="future")
+    buffer_class, kwargs = her_buffer(run.cfg, venv)
+    buf = buffer_class(n + 1, venv.observation_space, venv.action_space, env=venv, device="cpu", n_envs=1,
+                       **dict(kwargs, n_sampled_goal=n_sampled_goal))
     keys = ("observation", "achieved_goal", "desired_goal")
     for t in range(n):
         done = bool(tr["done"][t])
@@ -326,12 +356,12 @@ def train(run) -> dict:
         twin = dict(policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5) if cfg.td3 else \
             dict(policy_delay=1, target_policy_noise=0.1, target_noise_clip=0.0)
         policy = LayerNormCriticPolicy if cfg.critic_layer_norm else "MultiInputPolicy"
+        buffer_class, buffer_kwargs = her_buffer(cfg, venv)
         return DDPGDemo(policy, venv, learning_rate=cfg.lr, batch_size=cfg.batch_size, buffer_size=cfg.total_steps,
                         learning_starts=cfg.learning_starts, gamma=cfg.gamma, tau=cfg.tau,
                         train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                         action_noise=NormalActionNoise(np.zeros(n_act), cfg.noise * np.ones(n_act)),
-                        replay_buffer_class=HerReplayBuffer,
-                        replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal, goal_selection_strategy="future"),
+                        replay_buffer_class=buffer_class, replay_buffer_kwargs=buffer_kwargs,
                         policy_kwargs=run.goal_policy_kwargs(net_arch=list(cfg.net_arch), n_critics=2 if cfg.td3 else 1),
                         tensorboard_log=str(run.out / "tb"), seed=cfg.seed, device="cpu", verbose=0, **twin)
 
