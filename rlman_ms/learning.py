@@ -443,6 +443,8 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         raise ValueError(f"collision_penalty is a goal env's (kind='goal'), not kind={kind!r}'s")
     if obstacle_scale is not None and kind != "goal":
         raise ValueError(f"obstacle_scale is a goal env's (kind='goal'), not kind={kind!r}'s")
+    if shield_climb and shield_margin is None:
+        raise ValueError("shield_climb is the safety layer's: give shield_margin too")
     for key in ("obs_mode", "num_envs", "sim_backend"):
         if key in env_kwargs and env_kwargs[key] is not None:
             raise ValueError(f"make_env sets {key} itself (kind={kind!r}); do not pass it")
@@ -451,8 +453,6 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
     if kind != "image" and render_mode is None:
         env_kwargs.setdefault("render_backend", "none")  # no Vulkan device needed for state-only work
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, sim_backend="physx_cpu", render_mode=render_mode, **env_kwargs)
-    if shield_climb and shield_margin is None:
-        raise ValueError("shield_climb is the safety layer's: give shield_margin too")
     if shield_margin is not None:
         env = ObstacleShieldWrapper(env, shield_margin, climb=shield_climb)
     if kind == "goal":

@@ -315,8 +315,8 @@ class RlmanPickPlaceRailObstaclesEnv(RlmanPickPlaceRailEnv):
         any other not at all. Each round projects dp onto the
         half-space of each env's most violated constraint; a point already within the margin is
         pushed out. With `climb`, the horizontal length the rounds took off dp is added to its
-        rise and the rounds run again: the obstacles stand on the table, so up is the one way
-        past a side that always exists. Not modelled: the rail swinging in the jaws as they
+        rise and the rounds run again: the obstacles stand on the table, so rising always leads
+        past a side. Not modelled: the rail swinging in the jaws as they
         close, where a pushed rail turns, and the tool's lag behind its step (the margin covers
         some of it)."""
         action = action.clamp(-1.0, 1.0)
