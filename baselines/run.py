@@ -84,9 +84,7 @@ class Run:
         # every env of the run, the test ones too: they are the policy's inputs
         self.obs_kwargs = {"obstacle_scale": cfg.obstacle_fine_scale} if cfg.obstacle_fine_scale else {}
         if cfg.obstacle_shield:  # the safety layer is part of the controller the policy acts through
-            self.obs_kwargs["shield_margin"] = cfg.obstacle_shield
-            if cfg.obstacle_shield_climb:
-                self.obs_kwargs["shield_climb"] = True
+            self.obs_kwargs.update(shield_margin=cfg.obstacle_shield, shield_climb=cfg.obstacle_shield_climb)
         self.out = Path(out) if out is not None else cfgmod.default_out(cfg)
         self.ckpt = self.out / "checkpoint"
         self.progress = Progress()

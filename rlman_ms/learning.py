@@ -165,15 +165,15 @@ class GoalEnvWrapper(_SingleEnv):
         self.condition_names = tuple(u.goal_conditions(info))
         tol = u.GOAL_DIRECTION_TOLERANCE_DEG
         self.direction_tolerance_deg = None if tol is None else float(tol)
-        self._flags_from = 3 if tol is None else 6  # goals: point (3), direction (3) if any, flags
-        self.goal_dim = self._flags_from + len(self.condition_names)
+        self.flags_from = 3 if tol is None else 6  # goal index of the first condition flag: point (3), direction (3) if any
+        self.goal_dim = self.flags_from + len(self.condition_names)
         if not (np.isfinite(collision_penalty) and collision_penalty >= 0.0):
             raise ValueError(f"collision_penalty must be a finite number >= 0, got {collision_penalty}")
         if collision_penalty and "no_collision" not in self.condition_names:
             raise ValueError(f"collision_penalty needs a task whose goal conditions include no_collision "
                              f"(RlmanPickPlaceRailObstacles-v1); {u.spec.id if u.spec else u} has {list(self.condition_names)}")
         self.collision_penalty = float(collision_penalty)
-        self._collision_flag = self._flags_from + self.condition_names.index("no_collision") if collision_penalty else None
+        self._collision_flag = self.flags_from + self.condition_names.index("no_collision") if collision_penalty else None
         # the env's sparse reward uses the task's radius and no penalty
         self.own_reward = self.distance_threshold != task_threshold or bool(self.collision_penalty)
         if self.own_reward and u.reward_mode != "sparse":
@@ -251,7 +251,7 @@ class GoalEnvWrapper(_SingleEnv):
         if self.direction_tolerance_deg is not None:
             ok = ok & (angle_between_deg(achieved[..., 3:6], desired[..., 3:6]) <= self.direction_tolerance_deg)
         if self.condition_names:
-            f = self._flags_from
+            f = self.flags_from
             ok = ok & (achieved[..., f:] >= desired[..., f:]).all(dim=-1)
         reward = ok.to(torch.float32) - 1.0
         if self._collision_flag is not None:

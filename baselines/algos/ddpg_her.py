@@ -293,7 +293,7 @@ def her_buffer(cfg, venv) -> tuple[type, dict]:
     """The replay buffer class and its kwargs (past SB3's own) for the run's HER."""
     kwargs = dict(n_sampled_goal=cfg.n_sampled_goal, goal_selection_strategy="future")
     if cfg.her_keep_conditions:
-        return ConditionKeepingHerBuffer, dict(kwargs, flags_from=venv.get_attr("_flags_from")[0])
+        return ConditionKeepingHerBuffer, dict(kwargs, flags_from=venv.get_attr("flags_from")[0])
     return HerReplayBuffer, kwargs
 
 
