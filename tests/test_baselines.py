@@ -248,6 +248,8 @@ def test_kidney_curriculum_on_demos_held_to_the_horizon(kidney_horizon_demo, tmp
           demo_curriculum=True), "demo_curriculum: needs demo_reset_prob > 0"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", curriculum_threshold=0.0), r"curriculum_threshold: 0.0 must lie in \(0, 1\]"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", curriculum_judge="end"), "curriculum_judge: needs demo_curriculum"),
+    (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", her_keep_share=0.5), "her_keep_share: needs her_keep_conditions"),
+    (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", her_keep_conditions=True, her_keep_share=1.5), r"her_keep_share: 1.5 must lie in \[0, 1\]"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", curriculum_judge="last"), r"curriculum_judge: 'last' is not one of \['once', 'end'\]"),
     (dict(algo="ddpg_her", env_id="RlmanPickRail-v1", curriculum_final_prob=1.5), r"curriculum_final_prob: 1.5 must lie in \[0, 1\]"),
     (dict(algo="dagger", env_id="RlmanPickRail-v1", beta_decay=1.5), r"beta_decay: 1.5 must lie in \[0, 1\]"),
@@ -888,7 +890,8 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     """collision_penalty: the training envs (and with them HER's relabelling and the demo buffer)
     charge it, the test envs do not, and the critic's targets are clipped to what it allows.
     obstacle_fine_scale: the obstacle offset features reach every env, the tests' too, and the
-    saved policy takes them. her_keep_conditions: the run's HER keeps the goal's conditions.
+    saved policy takes them. her_keep_conditions: the run's HER keeps the goal's conditions, in
+    the her_keep_share asked.
     obstacle_shield (and its climb): every env acts through the safety
     layer, and a test with obstacle_shield 0 (baselines.evaluate --obstacle-shield 0) acts without it."""
     from baselines.algos.ddpg_her import DDPGDemo, configure_envs
@@ -902,12 +905,13 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     out = tmp_path / "run"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRailObstacles-v1", learning_starts=100,
                           collision_penalty=4.0, obstacle_fine_scale=0.01, obstacle_shield=0.002, obstacle_shield_climb=True,
-                          her_keep_conditions=True, net_arch=[32, 32])
+                          her_keep_conditions=True, her_keep_share=0.5, net_arch=[32, 32])
     train(config, out, "total_steps=200")
     assert floors and set(floors) == {-5.0}
     cfg, model, _ = load_run(out)
     from baselines.algos.ddpg_her import ConditionKeepingHerBuffer
     assert type(model.replay_buffer) is ConditionKeepingHerBuffer and model.replay_buffer.flags_from == 3
+    assert model.replay_buffer.keep_share == 0.5
     run = Run(cfg, out=out)
     configure_envs(run)
     venv = run.make_venv(seed=0)
@@ -947,7 +951,9 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
 def test_her_keep_conditions_relabels_the_goal_point_only():
     """her_keep_conditions: a rail carried by another post than its grasp site (grasped_at_site
     0 all episode) meets some of plain HER's relabelled goals, which copy that 0, and none of the
-    condition-keeping ones, which still ask for 1; an episode held at the site meets both's."""
+    condition-keeping ones, which still ask for 1; an episode held at the site meets both's.
+    her_keep_share 0.5: about half the relabelled goals keep the conditions, drawn per goal, and
+    the carry by another post meets only those that copy the future's flags."""
     from types import SimpleNamespace
 
     from stable_baselines3 import HerReplayBuffer
@@ -957,16 +963,23 @@ def test_her_keep_conditions_relabels_the_goal_point_only():
     from rlman_ms.learning import make_env
 
     venv = DummyVecEnv([lambda: make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse")])
-    cls, kwargs = her_buffer(SimpleNamespace(n_sampled_goal=4, her_keep_conditions=True), venv)
+    cfg = lambda keep, share=1.0: SimpleNamespace(n_sampled_goal=4, her_keep_conditions=keep, her_keep_share=share)
+    cls, kwargs = her_buffer(cfg(True), venv)
     assert cls is ConditionKeepingHerBuffer and kwargs["flags_from"] == 3  # point (3), then grasped_at_site
-    assert her_buffer(SimpleNamespace(n_sampled_goal=4, her_keep_conditions=False), venv)[0] is HerReplayBuffer
+    assert kwargs["keep_share"] == 1.0
+    assert her_buffer(cfg(False), venv)[0] is HerReplayBuffer
+    half_cls, half_kwargs = her_buffer(cfg(True, 0.5), venv)
+    assert half_cls is ConditionKeepingHerBuffer and half_kwargs["keep_share"] == 0.5
+    with pytest.raises(ValueError, match="keep_share must lie in"):
+        cls(10, venv.observation_space, venv.action_space, env=venv, n_envs=1, **dict(kwargs, keep_share=1.5))
     obs_dim = venv.observation_space["observation"].shape[0]
     desired = np.array([0.05, 0.0, 0.02, 1.0], dtype=np.float32)
-    met = {}
+    met, asked = {}, {}
     for at_site in (0.0, 1.0):
         buffers = {"plain": HerReplayBuffer(100, venv.observation_space, venv.action_space, env=venv, n_envs=1,
                                             n_sampled_goal=4, goal_selection_strategy="future"),
-                   "keep": cls(100, venv.observation_space, venv.action_space, env=venv, n_envs=1, **kwargs)}
+                   "keep": cls(100, venv.observation_space, venv.action_space, env=venv, n_envs=1, **kwargs),
+                   "half": half_cls(100, venv.observation_space, venv.action_space, env=venv, n_envs=1, **half_kwargs)}
         for buf in buffers.values():
             for t in range(20):  # the site carried 2 mm a step along x
                 achieved = [np.array([0.002 * (t + k), 0.0, 0.02, at_site], dtype=np.float32) for k in (0, 1)]
@@ -979,11 +992,17 @@ def test_her_keep_conditions_relabels_the_goal_point_only():
             batch = buf.sample(400)
             relabelled = (batch.observations["desired_goal"][:, :3] != torch.as_tensor(desired[:3])).any(dim=1)
             assert relabelled.float().mean() > 0.5  # HER's 4 of 5
-            if name == "keep":
-                assert (batch.observations["desired_goal"][:, 3] == 1.0).all()
+            flags = batch.observations["desired_goal"][relabelled, 3]
+            asked[name, at_site] = float((flags == 1.0).float().mean())
             met[name, at_site] = int((batch.rewards[relabelled] == 0).sum())
+            if at_site == 0.0:  # a met goal is one that copied the 0
+                assert (flags[batch.rewards[relabelled][:, 0] == 0] == 0.0).all()
+    assert asked["keep", 0.0] == 1.0 and asked["plain", 0.0] == 0.0
+    assert 0.4 < asked["half", 0.0] < 0.6
     assert met["plain", 0.0] > 20 and met["keep", 0.0] == 0
-    assert met["plain", 1.0] > 20 and met["keep", 1.0] > 20
+    assert 0.25 * met["plain", 0.0] < met["half", 0.0] < 0.75 * met["plain", 0.0]
+    for name in ("plain", "keep", "half"):
+        assert met[name, 1.0] > 20
     venv.close()
 
 

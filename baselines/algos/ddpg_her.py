@@ -11,7 +11,7 @@ LayerNorm after each of the critic's hidden layers (RLPD, Ball et al. 2023), whi
 critic's values on actions far from the data it was fitted on. collision_penalty: the obstacles'
 training reward charges a colliding step 1 + collision_penalty (rlman_ms.learning.GoalEnvWrapper).
 her_keep_conditions: HER relabels the goal's point (and direction) only, its conditions stay asked
-(ConditionKeepingHerBuffer).
+(ConditionKeepingHerBuffer); her_keep_share: the share of the relabelled goals that keep them.
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
 training control mode with ManiSkill's replay tool first (into <run>/demos/).
@@ -77,6 +77,8 @@ PARAMS = {
     "n_sampled_goal": Param(4, INT, "HER: relabelled goals per transition", check=positive),
     "her_keep_conditions": Param(False, BOOL, "HER relabels the goal's point (and direction) only: a relabelled goal still "
                                  "asks the task's conditions (e.g. the rail held at its grasp site), not the future step's"),
+    "her_keep_share": Param(1.0, FLOAT, "her_keep_conditions: the share of the relabelled goals that keep the conditions "
+                            "(drawn per goal); the others copy the future step's, as plain HER", check=probability),
     "train_freq": Param(10, INT, "env steps between updates", check=positive),
     "gradient_steps": Param(4, INT, "updates each time (0.4 per env step, as in HER)", check=positive),
     "net_arch": Param([256, 256, 256], (list,), "actor and critic layers"),
@@ -103,6 +105,8 @@ def check(cfg) -> list[str]:
             errors.append(f"{key}: needs demos")
     if cfg.reward_mode != "sparse":
         errors.append("reward_mode: HER relabels the sparse reward")
+    if cfg.her_keep_share != 1.0 and not cfg.her_keep_conditions:
+        errors.append("her_keep_share: needs her_keep_conditions")
     return errors
 
 
@@ -277,15 +281,28 @@ class ConditionKeepingHerBuffer(HerReplayBuffer):
     conditions (rlman_ms.learning: the flags from index flags_from on) stay 1, as every task
     goal asks them, so a relabelled goal counts as met only where they hold too. Plain HER copies
     the future step's flags, so a rail carried by another post than its grasp site meets the goals
-    it relabels (grasped_at_site 0 asked, 0 achieved), which the tests never count."""
+    it relabels (grasped_at_site 0 asked, 0 achieved), which the tests never count.
 
-    def __init__(self, *args, flags_from: int, **kwargs):
+    keep_share < 1 keeps the conditions in that share of the relabelled goals only (drawn per
+    goal from numpy's global generator, which SB3 seeds and samples its own goals from); the
+    rest copy the future step's flags. The critic then sees the same carried rail rewarded where
+    the goal copies its flags and not where the goal asks them, so the asked flags decide, while
+    the carry is still rewarded as often as plain HER's half of the goals allows."""
+
+    def __init__(self, *args, flags_from: int, keep_share: float = 1.0, **kwargs):
         super().__init__(*args, **kwargs)
+        if not 0.0 <= keep_share <= 1.0:
+            raise ValueError(f"keep_share must lie in [0, 1], got {keep_share}")
         self.flags_from = int(flags_from)
+        self.keep_share = float(keep_share)
 
     def _sample_goals(self, batch_indices: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
         goals = super()._sample_goals(batch_indices, env_indices).copy()
-        goals[..., self.flags_from:] = 1.0
+        if self.keep_share >= 1.0:
+            goals[..., self.flags_from:] = 1.0
+        else:
+            keep = np.random.random_sample(goals.shape[:-1]) < self.keep_share
+            goals[keep, self.flags_from:] = 1.0
         return goals
 
 
@@ -293,7 +310,8 @@ def her_buffer(cfg, venv) -> tuple[type, dict]:
     """The replay buffer class and its kwargs (past SB3's own) for the run's HER."""
     kwargs = dict(n_sampled_goal=cfg.n_sampled_goal, goal_selection_strategy="future")
     if cfg.her_keep_conditions:
-        return ConditionKeepingHerBuffer, dict(kwargs, flags_from=venv.get_attr("flags_from")[0])
+        return ConditionKeepingHerBuffer, dict(kwargs, flags_from=venv.get_attr("flags_from")[0],
+                                               keep_share=cfg.her_keep_share)
     return HerReplayBuffer, kwargs
 
 
