@@ -1006,6 +1006,26 @@ def test_her_keep_conditions_relabels_the_goal_point_only():
     venv.close()
 
 
+def test_ddpg_lr_final_decays_the_learning_rate_over_the_run(tmp_path):
+    """lr_final: the actor's and the critic's learning rate fall linearly from lr to lr_final
+    over total_steps; without it they stay at lr."""
+    out = tmp_path / "decay"
+    train(write_config(tmp_path, algo="ddpg_her", env_id="RlmanReachTarget-v1", learning_starts=100, lr=1e-3,
+                       lr_final=1e-4, net_arch=[32, 32]), out, "total_steps=300")
+    _, model, _ = load_run(out)
+    rates = {g["lr"] for opt in (model.actor.optimizer, model.critic.optimizer) for g in opt.param_groups}
+    assert len(rates) == 1
+    (rate,) = rates
+    progress = model._current_progress_remaining  # the progress left at the last update
+    assert progress < 0.05 and rate == pytest.approx(1e-4 + progress * 9e-4)
+    assert model.lr_schedule(1.0) == pytest.approx(1e-3) and model.lr_schedule(0.5) == pytest.approx(5.5e-4)
+    flat = tmp_path / "flat"
+    train(write_config(tmp_path, "flat.yaml", algo="ddpg_her", env_id="RlmanReachTarget-v1", learning_starts=100,
+                       lr=1e-3, net_arch=[32, 32]), flat, "total_steps=300")
+    _, model, _ = load_run(flat)
+    assert {g["lr"] for g in model.actor.optimizer.param_groups} == {1e-3}
+
+
 def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):
     """td3: true (tried on the kidney, results/archive/README.md): two critics, a delayed actor, target
     smoothing, and a TD target taken from the lower of the two target critics."""

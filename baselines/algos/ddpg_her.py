@@ -12,6 +12,8 @@ critic's values on actions far from the data it was fitted on. collision_penalty
 training reward charges a colliding step 1 + collision_penalty (rlman_ms.learning.GoalEnvWrapper).
 her_keep_conditions: HER relabels the goal's point (and direction) only, its conditions stay asked
 (ConditionKeepingHerBuffer); her_keep_share: the share of the relabelled goals that keep them.
+lr_final: the learning rate falls linearly from lr to it over the run (SB3's LinearSchedule of
+the progress left), so the last updates move the policy less than the first.
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
 training control mode with ManiSkill's replay tool first (into <run>/demos/).
@@ -26,7 +28,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import create_mlp
-from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.utils import LinearSchedule, polyak_update
 from stable_baselines3.td3.policies import MultiInputPolicy
 from torch import nn
 from tqdm import tqdm
@@ -45,6 +47,8 @@ PARAMS = {
     "td3": Param(False, BOOL, "TD3 instead of DDPG: twin critics, delayed actor, target smoothing"),
     "critic_layer_norm": Param(False, BOOL, "LayerNorm after each hidden layer of the critic (RLPD)"),
     "lr": Param(1e-3, FLOAT, "learning rate", check=positive),
+    "lr_final": Param(None, FLOAT + NONE, "the learning rate at total_steps, reached linearly from lr (actor and critic); "
+                      "default: lr throughout", check=positive),
     "batch_size": Param(256, INT, "minibatch size (the agent's own transitions)", check=positive),
     "demo_batch_size": Param(128, INT, "demo transitions added to every minibatch", check=positive),
     "bc_weight": Param(1.0, FLOAT, "weight of the BC loss against -Q", check=non_negative),
@@ -375,7 +379,8 @@ def train(run) -> dict:
             dict(policy_delay=1, target_policy_noise=0.1, target_noise_clip=0.0)
         policy = LayerNormCriticPolicy if cfg.critic_layer_norm else "MultiInputPolicy"
         buffer_class, buffer_kwargs = her_buffer(cfg, venv)
-        return DDPGDemo(policy, venv, learning_rate=cfg.lr, batch_size=cfg.batch_size, buffer_size=cfg.total_steps,
+        learning_rate = cfg.lr if cfg.lr_final is None else LinearSchedule(cfg.lr, cfg.lr_final, 1.0)
+        return DDPGDemo(policy, venv, learning_rate=learning_rate, batch_size=cfg.batch_size, buffer_size=cfg.total_steps,
                         learning_starts=cfg.learning_starts, gamma=cfg.gamma, tau=cfg.tau,
                         train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                         action_noise=NormalActionNoise(np.zeros(n_act), cfg.noise * np.ones(n_act)),
