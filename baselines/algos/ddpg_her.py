@@ -291,7 +291,7 @@ class ConditionKeepingHerBuffer(HerReplayBuffer):
     goal from numpy's global generator, which SB3 seeds and samples its own goals from); the
     rest copy the future step's flags. The critic then sees the same carried rail rewarded where
     the goal copies its flags and not where the goal asks them, so the asked flags decide, while
-    the carry is still rewarded as often as plain HER's half of the goals allows."""
+    the goals that copy them still reward the carry as plain HER does."""
 
     def __init__(self, *args, flags_from: int, keep_share: float = 1.0, **kwargs):
         super().__init__(*args, **kwargs)
