@@ -302,7 +302,7 @@ class ConditionKeepingHerBuffer(HerReplayBuffer):
 
     def _sample_goals(self, batch_indices: np.ndarray, env_indices: np.ndarray) -> np.ndarray:
         goals = super()._sample_goals(batch_indices, env_indices).copy()
-        if self.keep_share >= 1.0:
+        if self.keep_share >= 1.0:  # no draw: a run keeping every goal's conditions samples as before the share
             goals[..., self.flags_from:] = 1.0
         else:
             keep = np.random.random_sample(goals.shape[:-1]) < self.keep_share
