@@ -91,6 +91,8 @@ COMMON = {
     "epoch_episodes": Param(50, INT, "training episodes per epoch", check=positive),
     "eval_episodes": Param(20, INT, "test episodes after every epoch", check=positive),
     "final_eval_episodes": Param(100, INT, "test episodes of the final evaluation", check=positive),
+    "keep_best": Param(False, BOOL, "the final test and final_model.zip take the epoch whose test had the most "
+                       "successes at the end (then the fewest fails; the later of equals), not the last"),
     "goal_fine_scale": Param(FINE_SCALE, FLOAT, "goal policies: metres of the fine offset features (0: none)", check=non_negative),
     "obstacle_fine_scale": Param(0.0, FLOAT, "goal policies on the obstacles: metres of the tool's and rail's "
                                  "obstacle offset features (0: none)", check=non_negative),

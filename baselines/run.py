@@ -11,11 +11,17 @@ Outputs in the run folder: config.yaml (the resolved config), metrics.csv, tb/ (
 checkpoint/ (model, optimiser, replay buffer, observation normaliser, RNG and counters; written
 after every epoch, atomically), final_model.zip, final_eval.csv (one row per final test
 episode) and summary.json. Paths in them are relative to the repository.
+
+keep_best: the checkpoint also holds the model and normaliser of the best epoch test so far
+(most successes at the end, then fewest fails, the later of equals); the final test judges that
+policy, final_model.zip is it and last_model.zip the last one. The epoch tests' seeds are
+disjoint from the final test's, so the selection does not see the episodes that judge it.
 """
 from __future__ import annotations
 
 import csv
 import json
+import pickle
 import random
 import shutil
 import time
@@ -45,6 +51,8 @@ SUMMARY_FIELDS = {"env_id", "algo", "label", "config_file", "seed", "randomizati
                   "obs_mode", "demos", "env_steps", "epochs", "train_episodes", "wall_time_s", "final", "test",
                   "generalisation_gap", "rlman_ms_version"}
 """summary.json's keys that every run writes (Run.finish); the others are the run's extras."""
+BEST_MODEL, BEST_NORM = "best_model.zip", "best_vecnormalize.pkl"
+"""keep_best: the best epoch's model and normaliser, in the checkpoint folder."""
 
 
 class RunError(SystemExit):
@@ -181,7 +189,8 @@ class Run:
         """A --continue-from start: the finished run's counters, extras, metrics.csv and TensorBoard
         log become this run's first part."""
         summary = json.loads((src / "summary.json").read_text())
-        extra = {k: v for k, v in summary.items() if k not in SUMMARY_FIELDS}
+        # a continued run picks its best among its own epochs (the finished run's best is its final model)
+        extra = {k: v for k, v in summary.items() if k not in SUMMARY_FIELDS and k != "kept_best"}
         extra.update(continued_from=cfgmod.relative(src), continued_at_steps=summary["env_steps"])
         self.progress = Progress(epoch=summary["epochs"], train_episodes=summary["train_episodes"],
                                  wall_time_s=summary["wall_time_s"], finished_steps=summary["env_steps"], extra=extra)
@@ -209,11 +218,22 @@ class Run:
                 w.writeheader()
             w.writerows(rows)
 
-    def save_checkpoint(self, model, venv):
+    def save_checkpoint(self, model, venv, best: bool = False):
+        """best: this epoch's policy is the best so far (keep_best); otherwise the best one of the
+        previous checkpoint comes along into the new one."""
         tmp = self.out / "checkpoint.tmp"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
         model.save(tmp / "model.zip")
+        if self.cfg.keep_best:
+            if best:
+                model.save(tmp / BEST_MODEL)
+                if vec_normalize(venv) is not None:
+                    vec_normalize(venv).save(str(tmp / BEST_NORM))
+            else:
+                for name in (BEST_MODEL, BEST_NORM):
+                    if (self.ckpt / name).is_file():
+                        shutil.copyfile(self.ckpt / name, tmp / name)
         if self.off_policy and getattr(model, "replay_buffer", None) is not None:
             model.save_replay_buffer(tmp / "replay_buffer.pkl")
         norm = vec_normalize(venv)
@@ -257,10 +277,19 @@ class Run:
         pretraining); it starts the file, so a restarted fresh run does not repeat it."""
         self._write_rows([self._test_row(model, venv)], mode="w")
 
+    def _beats_best(self, row) -> bool:
+        """keep_best: the epoch test `row` has at least the best's successes and, at equal
+        successes, at most its fails (a later epoch wins a tie: it trained longer)."""
+        best = self.progress.extra.get("kept_best")
+        return best is None or (row["success_at_end"], -row["fail_once"]) >= (best["success_at_end"], -best["fail_once"])
+
     def end_epoch(self, model, venv):
         self.progress.epoch += 1
         row = self._test_row(model, venv)
         self._write_rows([row])
+        best = bool(self.cfg.keep_best) and self._beats_best(row)
+        if best:
+            self.progress.extra["kept_best"] = {k: row[k] for k in ("epoch", "env_steps", "success_at_end", "fail_once")}
         for k in ("success_at_end", "success_once", "fail_once", "return", "final_distance"):
             model.logger.record(f"eval/{k}", row[k])
         model.logger.record("time/epoch", self.progress.epoch)
@@ -268,10 +297,25 @@ class Run:
         if curricula is not None:
             model.logger.record("train/curriculum_back", float(np.mean([c["back"] for c in curricula])))
         model.logger.dump(model.num_timesteps)
-        self.save_checkpoint(model, venv)
+        self.save_checkpoint(model, venv, best=best)
         return row
 
+    def take_best(self, model, venv) -> None:
+        """keep_best: save the last policy as last_model.zip, then load the best epoch's weights
+        and normaliser statistics into model and venv for the final test."""
+        norm = vec_normalize(venv)
+        model.save(self.out / "last_model.zip")
+        if norm is not None:
+            norm.save(str(self.out / "last_vecnormalize.pkl"))
+        model.set_parameters(str(self.ckpt / BEST_MODEL), exact_match=True, device=model.device)
+        if norm is not None:
+            with open(self.ckpt / BEST_NORM, "rb") as f:
+                saved = pickle.load(f)
+            norm.obs_rms, norm.ret_rms = saved.obs_rms, saved.ret_rms
+
     def finish(self, model, venv, extra: Optional[dict] = None):
+        if self.cfg.keep_best and (self.ckpt / BEST_MODEL).is_file():
+            self.take_best(model, venv)
         model.save(self.out / "final_model.zip")
         norm = vec_normalize(venv)
         if norm is not None:

@@ -1026,6 +1026,55 @@ def test_ddpg_lr_final_decays_the_learning_rate_over_the_run(tmp_path):
     assert {g["lr"] for g in model.actor.optimizer.param_groups} == {1e-3}
 
 
+def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch):
+    """keep_best: the final test and final_model.zip take the epoch whose test had the most
+    successes (then the fewest fails, the later of equals); last_model.zip is the last policy.
+    The epoch tests' success and fail counts are scripted here (a 600-step run succeeds at
+    nothing); their distances are the policies' own, and the saved models reproduce them."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from baselines.evaluation import evaluate, summarise
+    from baselines.run import Run
+
+    script = {1: (0.0, 0.0), 2: (0.5, 0.0), 3: (0.5, 0.0), 4: (0.0, 0.0), 5: (0.5, 0.5), 6: (0.0, 0.0)}
+    real_row = Run._test_row
+
+    def scripted_row(self, model, venv):
+        row = real_row(self, model, venv)
+        row["success_at_end"], row["fail_once"] = script[row["epoch"]]
+        return row
+
+    monkeypatch.setattr(Run, "_test_row", scripted_row)
+    out = tmp_path / "best"
+    train(write_config(tmp_path, algo="ddpg_her", env_id="RlmanReachTarget-v1", learning_starts=100, net_arch=[32, 32],
+                       keep_best=True), out, "total_steps=600", "eval_episodes=2")
+    rows = read_csv(out / "metrics.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    # epoch 3 ties epoch 2 and trained longer; epoch 5 has as many successes but a fail
+    assert summary["kept_best"] == dict(epoch=3, env_steps=300, success_at_end=0.5, fail_once=0.0)
+    assert not (out / "checkpoint").exists() and (out / "last_model.zip").is_file()
+
+    cfg, final_model, final_norm = load_run(out)
+    probe = Run(cfg, out=out)
+    last_norm = VecNormalize.load(str(out / "last_vecnormalize.pkl"), DummyVecEnv([probe.make_one]))
+    last_model = probe.algo.load(out / "last_model.zip", last_norm, cfg)
+
+    def epoch_test(model, norm):  # the epoch tests' episodes (their seeds), as the run ran them
+        return summarise(evaluate(lambda o: model.predict(norm.normalize_obs(o), deterministic=True)[0],
+                                  probe.make_one, 2))["final_distance"]
+
+    best_row, last_row = rows[2], rows[5]
+    assert float(best_row["final_distance"]) != pytest.approx(float(last_row["final_distance"]), abs=1e-5)
+    assert epoch_test(final_model, final_norm) == pytest.approx(float(best_row["final_distance"]), abs=1e-5)
+    # the last policy is the one after the run's last updates, which follow the last epoch test
+    assert epoch_test(last_model, last_norm) == pytest.approx(float(last_row["final_distance"]), abs=0.01)
+    assert epoch_test(last_model, last_norm) != pytest.approx(float(best_row["final_distance"]), abs=1e-5)
+    # the final test judged the kept policy: its episodes are final_model's
+    final_rows = evaluate(lambda o: final_model.predict(final_norm.normalize_obs(o), deterministic=True)[0],
+                          probe.make_one, 2, seed_base=2_000_000)
+    assert summary["test"]["final_distance"] == pytest.approx(summarise(final_rows)["final_distance"], abs=1e-5)
+
+
 def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):
     """td3: true (tried on the kidney, results/archive/README.md): two critics, a delayed actor, target
     smoothing, and a TD target taken from the lower of the two target critics."""
