@@ -347,7 +347,8 @@ CURRICULUM = dict(env_id="RlmanPickRail-v1", demo_reset_prob=1.0, demo_curriculu
 (5 + 95), so epochs count as usual."""
 
 
-@pytest.mark.parametrize("algo,total,kill_epoch,settings", [("ddpg_her", 600, 2, CURRICULUM), ("dagger", 400, 2, {})],
+@pytest.mark.parametrize("algo,total,kill_epoch,settings", [("ddpg_her", 600, 2, {**CURRICULUM, "keep_best": True}),
+                                                             ("dagger", 400, 2, {})],
                          ids=["ddpg_her_curriculum", "dagger"])
 def test_resume_after_kill(tmp_path, capsys, request, algo, total, kill_epoch, settings):
     settings = dict(settings)
@@ -391,6 +392,9 @@ def test_resume_after_kill(tmp_path, capsys, request, algo, total, kill_epoch, s
     if settings.get("demo_curriculum"):  # the start curriculum comes back with the checkpoint
         assert "curriculum restored: starts [5] steps before the demos' ends" in printed
     rows, summary = check_outputs(out, total)
+    if settings.get("keep_best"):  # the best epoch test so far came through the kill with the checkpoint
+        best = max(rows, key=lambda r: (float(r["success_at_end"]), -float(r["fail_once"]), int(r["epoch"])))
+        assert summary["kept_best"]["epoch"] == int(best["epoch"]) and (out / "last_model.zip").is_file()
     if settings.get("demo_curriculum"):
         # every training episode's outcome is there, those before the kill included (no window of 20 closed)
         assert summary["curriculum"][0]["back"] == 5 and len(summary["curriculum"][0]["outcomes"]) == total // 100
