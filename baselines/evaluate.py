@@ -104,6 +104,8 @@ def main(argv=None):
                    help="test through the obstacle safety layer with this clearance, 0 without one (default: as the run trained)")
     p.add_argument("--obstacle-shield-climb", action=argparse.BooleanOptionalAction, default=None,
                    help="the safety layer with (or --no-: without) its climb (default: as the run trained)")
+    p.add_argument("--last", action="store_true",
+                   help="test a keep_best run's last policy (last_model.zip) instead of the kept one (final_model.zip)")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE * 3, help="first test seed")
     p.add_argument("--out", default=None, help="default: <run>/eval")
     a = p.parse_args(argv)
@@ -119,7 +121,7 @@ def main(argv=None):
 
 
 def evaluate_run(a) -> dict:
-    cfg, model, norm = load_run(a.run)
+    cfg, model, norm = load_run(a.run, last=a.last)
     for key in ("env_id", "grasp_mode"):
         if getattr(a, key) is not None:
             setattr(cfg, key, getattr(a, key))
@@ -157,7 +159,7 @@ def evaluate_run(a) -> dict:
     out = Path(a.out or Path(a.run) / "eval")
     out.mkdir(parents=True, exist_ok=True)
     rows = evaluate(predict, lambda: run.make_one(cfg.eval_volume), a.episodes, seed_base=a.seed) if a.episodes else []
-    summary = dict(run=str(a.run), env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
+    summary = dict(run=str(a.run), policy="last" if a.last else "final", env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
                    obstacle_shield=getattr(cfg, "obstacle_shield", 0.0),
                    obstacle_shield_climb=getattr(cfg, "obstacle_shield_climb", False),
                    binary_jaw=bool(a.binary_jaw or getattr(cfg, "binary_jaw", False)), **(summarise(rows) if rows else {}))

@@ -467,15 +467,21 @@ def train(run: Run, build_model: Callable, *, normalize: bool = True, after_buil
     return summary
 
 
-def load_run(run_dir) -> tuple:
+def load_run(run_dir, last: bool = False) -> tuple:
     """(config, model, observation normaliser or None) of a run folder: its final model, or its
-    latest checkpoint if it has not finished."""
+    latest checkpoint if it has not finished; last: a keep_best run's last policy instead."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.yaml").is_file():
         raise RunError(f"{run_dir} is not a run folder (no config.yaml)")
     cfg = SimpleNamespace(**cfgmod.read_saved(run_dir / "config.yaml"))
-    for model_path, norm_path in ((run_dir / "final_model.zip", run_dir / "final_vecnormalize.pkl"),
-                                  (run_dir / "checkpoint" / "model.zip", run_dir / "checkpoint" / "vecnormalize.pkl")):
+    if last:
+        candidates = [(run_dir / "last_model.zip", run_dir / "last_vecnormalize.pkl")]
+        if not candidates[0][0].is_file():
+            raise RunError(f"{run_dir} holds no last_model.zip (only a finished keep_best run has one)")
+    else:
+        candidates = [(run_dir / "final_model.zip", run_dir / "final_vecnormalize.pkl"),
+                      (run_dir / "checkpoint" / "model.zip", run_dir / "checkpoint" / "vecnormalize.pkl")]
+    for model_path, norm_path in candidates:
         if model_path.is_file():
             break
     else:

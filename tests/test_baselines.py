@@ -1035,8 +1035,7 @@ def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch)
     successes (then the fewest fails, the later of equals); last_model.zip is the last policy.
     The epoch tests' success and fail counts are scripted here (a 600-step run succeeds at
     nothing); their distances are the policies' own, and the saved models reproduce them."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
+    from baselines.evaluate import main as evaluate_main
     from baselines.evaluation import evaluate, summarise
     from baselines.run import Run
 
@@ -1059,9 +1058,8 @@ def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch)
     assert not (out / "checkpoint").exists() and (out / "last_model.zip").is_file()
 
     cfg, final_model, final_norm = load_run(out)
+    _, last_model, last_norm = load_run(out, last=True)
     probe = Run(cfg, out=out)
-    last_norm = VecNormalize.load(str(out / "last_vecnormalize.pkl"), DummyVecEnv([probe.make_one]))
-    last_model = probe.algo.load(out / "last_model.zip", last_norm, cfg)
 
     def epoch_test(model, norm):  # the epoch tests' episodes (their seeds), as the run ran them
         return summarise(evaluate(lambda o: model.predict(norm.normalize_obs(o), deterministic=True)[0],
@@ -1073,6 +1071,14 @@ def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch)
     # the last policy is the one after the run's last updates, which follow the last epoch test
     assert epoch_test(last_model, last_norm) == pytest.approx(float(last_row["final_distance"]), abs=0.01)
     assert epoch_test(last_model, last_norm) != pytest.approx(float(best_row["final_distance"]), abs=1e-5)
+    # baselines.evaluate --last tests the last policy; a run without keep_best has none
+    report = evaluate_main([str(out), "--last", "--episodes", "2", "--seed", "1000000", "--video", "0", "--out", str(tmp_path / "ev")])
+    assert report["policy"] == "last" and report["final_distance"] == pytest.approx(epoch_test(last_model, last_norm), abs=1e-5)
+    plain = tmp_path / "plain"
+    shutil.copytree(out, plain)
+    (plain / "last_model.zip").unlink()
+    with pytest.raises(SystemExit, match="no last_model.zip"):
+        load_run(plain, last=True)
     # the final test judged the kept policy: its episodes are final_model's
     final_rows = evaluate(lambda o: final_model.predict(final_norm.normalize_obs(o), deterministic=True)[0],
                           probe.make_one, 2, seed_base=2_000_000)
