@@ -225,18 +225,18 @@ class Run:
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
         model.save(tmp / "model.zip")
+        norm = vec_normalize(venv)
         if self.cfg.keep_best:
             if best:
                 model.save(tmp / BEST_MODEL)
-                if vec_normalize(venv) is not None:
-                    vec_normalize(venv).save(str(tmp / BEST_NORM))
+                if norm is not None:
+                    norm.save(str(tmp / BEST_NORM))
             else:
                 for name in (BEST_MODEL, BEST_NORM):
                     if (self.ckpt / name).is_file():
                         shutil.copyfile(self.ckpt / name, tmp / name)
         if self.off_policy and getattr(model, "replay_buffer", None) is not None:
             model.save_replay_buffer(tmp / "replay_buffer.pkl")
-        norm = vec_normalize(venv)
         if norm is not None:
             norm.save(str(tmp / "vecnormalize.pkl"))
         torch.save(dict(python=random.getstate(), numpy=np.random.get_state(), torch=torch.get_rng_state()), tmp / "rng.pt")
@@ -476,16 +476,16 @@ def load_run(run_dir, last: bool = False) -> tuple:
     cfg = SimpleNamespace(**cfgmod.read_saved(run_dir / "config.yaml"))
     if last:
         candidates = [(run_dir / "last_model.zip", run_dir / "last_vecnormalize.pkl")]
-        if not candidates[0][0].is_file():
-            raise RunError(f"{run_dir} holds no last_model.zip (only a finished keep_best run has one)")
+        missing = "no last_model.zip (only a finished keep_best run has one)"
     else:
         candidates = [(run_dir / "final_model.zip", run_dir / "final_vecnormalize.pkl"),
                       (run_dir / "checkpoint" / "model.zip", run_dir / "checkpoint" / "vecnormalize.pkl")]
+        missing = "no model (final_model.zip or checkpoint/model.zip)"
     for model_path, norm_path in candidates:
         if model_path.is_file():
             break
     else:
-        raise RunError(f"{run_dir} holds no model (final_model.zip or checkpoint/model.zip)")
+        raise RunError(f"{run_dir} holds {missing}")
     probe = Run(cfg, out=run_dir)
     venv = DummyVecEnv([probe.make_one])  # HER models load only with an env
     norm = None

@@ -1036,7 +1036,7 @@ def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch)
     The epoch tests' success and fail counts are scripted here (a 600-step run succeeds at
     nothing); their distances are the policies' own, and the saved models reproduce them."""
     from baselines.evaluate import main as evaluate_main
-    from baselines.evaluation import evaluate, summarise
+    from baselines.evaluation import EVAL_SEED_BASE, evaluate, summarise
     from baselines.run import Run
 
     script = {1: (0.0, 0.0), 2: (0.5, 0.0), 3: (0.5, 0.0), 4: (0.0, 0.0), 5: (0.5, 0.5), 6: (0.0, 0.0)}
@@ -1072,7 +1072,7 @@ def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch)
     assert epoch_test(last_model, last_norm) == pytest.approx(float(last_row["final_distance"]), abs=0.01)
     assert epoch_test(last_model, last_norm) != pytest.approx(float(best_row["final_distance"]), abs=1e-5)
     # baselines.evaluate --last tests the last policy; a run without keep_best has none
-    report = evaluate_main([str(out), "--last", "--episodes", "2", "--seed", "1000000", "--video", "0", "--out", str(tmp_path / "ev")])
+    report = evaluate_main([str(out), "--last", "--episodes", "2", "--seed", str(EVAL_SEED_BASE), "--video", "0", "--out", str(tmp_path / "ev")])
     assert report["policy"] == "last" and report["final_distance"] == pytest.approx(epoch_test(last_model, last_norm), abs=1e-5)
     plain = tmp_path / "plain"
     shutil.copytree(out, plain)
@@ -1081,7 +1081,7 @@ def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch)
         load_run(plain, last=True)
     # the final test judged the kept policy: its episodes are final_model's
     final_rows = evaluate(lambda o: final_model.predict(final_norm.normalize_obs(o), deterministic=True)[0],
-                          probe.make_one, 2, seed_base=2_000_000)
+                          probe.make_one, 2, seed_base=2 * EVAL_SEED_BASE)
     assert summary["test"]["final_distance"] == pytest.approx(summarise(final_rows)["final_distance"], abs=1e-5)
 
 
