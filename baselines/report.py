@@ -148,7 +148,9 @@ def plot_curves(env_id: str, rows: list[dict], out: Path, draw: bool = True):
     ax.set(title=env_id, xlabel="env steps", ylabel="test success at episode end", ylim=(-0.02, 1.02))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    fig.text(0.01, 0.01, "mean over seeds (20 test episodes per epoch); band: standard error", fontsize=6)
+    per_epoch = sorted({int(p["eval_episodes"]) for row in rows for run in row["runs"] for p in run["curve"] if "eval_episodes" in p})
+    episodes = f" ({' or '.join(map(str, per_epoch))} test episodes per epoch)" if per_epoch else ""
+    fig.text(0.01, 0.01, f"mean over seeds{episodes}; band: standard error", fontsize=6)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -225,7 +227,8 @@ def report_text(rows: list[dict], figures: dict) -> str:
     lines += [table_line(r) for task in sorted(by_task) for r in by_task[task]]
     lines += ["", "## Targets", "",
               "What the benchmark asks of learned policies ([targets.yaml](../baselines/targets.yaml)), each judged on the",
-              "best row above that it covers with at least its seeds within its budget (`baselines.targets`).", "",
+              "best row above (highest IQM, then highest mean) that it covers with at least its seeds within its budget",
+              "(`baselines.targets`).", "",
               *targets.table(rows, stats)]
     for task in sorted(by_task):
         lines += ["", f"## {task}", ""]

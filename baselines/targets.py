@@ -5,8 +5,8 @@ much it misses or why no row qualifies.
 A target picks the rows it judges (task, algorithm, demos, observations, preset, volumes). A row
 qualifies when it has at least min_seeds finished seeds, trained within the target's budget
 (env steps; wall minutes per run where the target gives them) and, for a target that only asks
-for the row, for the whole budget. Of the qualifying rows the best (highest IQM of test success)
-is judged: met when its IQM reaches `success`, its fail rate is at most max_fail and its
+for the row, for the whole budget. Of the qualifying rows the best (highest IQM of test success,
+then highest mean) is judged: met when its IQM reaches `success`, its fail rate is at most max_fail and its
 train - test gap at most max_gap. With no qualifying row the table names the nearest one and
 what keeps it out.
 """
@@ -128,7 +128,9 @@ def judge(target: dict, rows: list[dict], stats: Callable[[dict], dict], seeds_n
         r, s = max(cands, key=lambda c: (min(c[1]["n"], seeds_needed), c[1].get("iqm", -1.0)))
         return dict(status="no row", row=r, stats=s, why=exclusions(target, s, seeds_needed))
     graded = [(r, s, shortfalls(target, s)) for r, s in ok]
-    r, s, short = max(graded, key=lambda g: (not g[2], g[1]["iqm"]))
+    # equal IQMs (4 seeds: the mean of the middle two) go to the higher mean; rounded so that
+    # float noise in equal figures does not decide
+    r, s, short = max(graded, key=lambda g: (not g[2], round(g[1]["iqm"], 9), round(g[1]["mean"], 9)))
     if "success" not in target:
         return dict(status="row", row=r, stats=s, why=[])
     return dict(status="missed" if short else "met", row=r, stats=s, why=short)

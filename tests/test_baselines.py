@@ -582,6 +582,11 @@ def test_targets_judge_the_best_row_with_the_seeds_within_the_budget(tmp_path):
     assert (v["status"], v["row"]["cfg"].label, v["why"]) == ("missed", "short", ["IQM 0.91 < 0.95, missed by 0.04"])
     v = targets.judge(t, [short, _target_row("good", 4, 0.96)], stats, 4)
     assert (v["status"], v["row"]["cfg"].label) == ("met", "good")
+    # of two rows with one IQM the higher mean is judged, whichever comes first
+    spread, steady = _target_row("spread", 4, 0.71), _target_row("steady", 4, 0.71)
+    spread["stats"]["mean"], steady["stats"]["mean"] = 0.68, 0.7125
+    for rows in ([spread, steady], [steady, spread]):
+        assert targets.judge(t, rows, stats, 4)["row"]["cfg"].label == "steady"
     v = targets.judge(t, [_target_row("crashes", 4, 0.97, fail=0.2)], stats, 4)
     assert (v["status"], v["why"]) == ("missed", ["fail rate 0.20 > 0.05, missed by 0.15"])
     v = targets.judge(t, [few_seeds, slow], stats, 4)
