@@ -1088,6 +1088,14 @@ def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch)
     final_rows = evaluate(lambda o: final_model.predict(final_norm.normalize_obs(o), deterministic=True)[0],
                           probe.make_one, 2, seed_base=2 * EVAL_SEED_BASE)
     assert summary["test"]["final_distance"] == pytest.approx(summarise(final_rows)["final_distance"], abs=1e-5)
+    # the epoch tests do not touch the training's random streams: without keep_best and with
+    # another number of epoch test episodes, the same seed trains to the same last policy
+    no_keep = tmp_path / "no_keep"
+    train(write_config(tmp_path, "no_keep.yaml", algo="ddpg_her", env_id="RlmanReachTarget-v1", learning_starts=100,
+                       net_arch=[32, 32]), no_keep, "total_steps=600", "eval_episodes=1")
+    _, no_keep_model, _ = load_run(no_keep)
+    for kept, plain_param in zip(last_model.policy.state_dict().values(), no_keep_model.policy.state_dict().values()):
+        assert torch.equal(kept, plain_param)
 
 
 def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):
