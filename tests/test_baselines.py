@@ -1094,8 +1094,8 @@ def test_keep_best_tests_and_saves_the_best_epochs_policy(tmp_path, monkeypatch)
     train(write_config(tmp_path, "no_keep.yaml", algo="ddpg_her", env_id="RlmanReachTarget-v1", learning_starts=100,
                        net_arch=[32, 32]), no_keep, "total_steps=600", "eval_episodes=1")
     _, no_keep_model, _ = load_run(no_keep)
-    for kept, plain_param in zip(last_model.policy.state_dict().values(), no_keep_model.policy.state_dict().values()):
-        assert torch.equal(kept, plain_param)
+    kept, unkept = last_model.policy.state_dict(), no_keep_model.policy.state_dict()
+    assert kept.keys() == unkept.keys() and all(torch.equal(kept[k], unkept[k]) for k in kept)
 
 
 def test_td3_trains_twin_critics_and_targets_the_lower_one(tmp_path, monkeypatch):
