@@ -200,6 +200,42 @@ def test_ddpg_her_with_demos_pretraining_and_fails(tmp_path, pick_demos, capsys)
     assert set(ev["demo_starts"]) == {"1", "500"} and ev["demo_starts_file"] == str(pick_demos)
 
 
+@pytest.mark.parametrize("rate", [1.0, 0.05])
+def test_ddpg_her_policy_average_is_what_the_tests_act_with(tmp_path, rate):
+    """policy_average: the saved model holds a running average of the actor beside it, predict()
+    (the epoch and final tests, evaluate.py) acts with the average, and the exploration with the
+    actor. At rate 1 the average is the actor; at 0.05 it lags 80 updates behind and acts otherwise."""
+    from baselines.algos.ddpg_her import AveragedActorPolicy
+
+    out = tmp_path / "avg"
+    config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanReachRail-v1", learning_starts=100,
+                          policy_average=rate, net_arch=[64, 64])
+    train(config, out, "total_steps=300")
+    check_outputs(out, 300)
+    _, model, norm = load_run(out)
+    policy = model.policy
+    assert isinstance(policy, AveragedActorPolicy) and policy.act_with_average
+    gaps = [float((a.detach() - b).abs().max()) for a, b in zip(policy.actor.parameters(), policy.actor_avg.parameters())]
+
+    def observations(n):
+        return norm.normalize_obs({k: np.stack([space.sample() for _ in range(n)]) for k, space in norm.observation_space.items()})
+
+    obs = policy.obs_to_tensor(observations(8))[0]
+    with torch.no_grad():
+        acted, by_actor, by_average = policy._predict(obs), policy.actor(obs), policy.actor_avg(obs)
+    assert torch.equal(acted, by_average)
+    if rate == 1.0:
+        assert max(gaps) < 1e-6 and torch.allclose(by_actor, by_average, atol=1e-6)
+    else:
+        assert min(gaps) > 0 and not torch.allclose(by_actor, by_average, atol=1e-3)
+    # exploration acts with the actor (past learning_starts) and leaves the tests on the average
+    model._last_obs, model.random_eps = observations(1), 0.0
+    _, explored = model._sample_action(learning_starts=0, action_noise=None, n_envs=1)
+    with torch.no_grad():
+        expected = policy.actor(policy.obs_to_tensor(model._last_obs)[0]).numpy()
+    assert np.allclose(explored, expected, atol=1e-5) and policy.act_with_average
+
+
 def test_kidney_curriculum_on_demos_held_to_the_horizon(kidney_horizon_demo, tmp_path, capsys):
     """The kidney's _horizon row, shortened and on one demo of its kind (generated here, not the
     shipped 50, to keep the conversion short): the demo buffer holds the whole 200-step demo, its

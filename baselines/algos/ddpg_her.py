@@ -13,7 +13,10 @@ training reward charges a colliding step 1 + collision_penalty (rlman_ms.learnin
 her_keep_conditions: HER relabels the goal's point (and direction) only, its conditions stay asked
 (ConditionKeepingHerBuffer); her_keep_share: the share of the relabelled goals that keep them.
 lr_final: the learning rate falls linearly from lr to it over the run (SB3's LinearSchedule of
-the progress left), so the last updates move the policy less than the first.
+the progress left), so the last updates move the policy less than the first. policy_average: the
+tests (epoch, final, evaluate.py) act with a running average of the actor's weights, updated by
+that rate after each actor update (Polyak averaging of the iterates), while training explores
+with the actor itself (AveragedActorPolicy).
 
 Demo files in another control mode (the shipped ones are pd_joint_pos) are converted into the
 training control mode with ManiSkill's replay tool first (into <run>/demos/).
@@ -86,6 +89,9 @@ PARAMS = {
     "train_freq": Param(10, INT, "env steps between updates", check=positive),
     "gradient_steps": Param(4, INT, "updates each time (0.4 per env step, as in HER)", check=positive),
     "net_arch": Param([256, 256, 256], (list,), "actor and critic layers"),
+    "policy_average": Param(None, FLOAT + NONE, "the rate of a running average of the actor's weights that the tests act "
+                            "with (training explores with the actor); default: the tests act with the actor",
+                            check=lambda v: None if 0.0 < v <= 1.0 else "must lie in (0, 1]"),
 }
 
 
@@ -143,6 +149,34 @@ class LayerNormCriticPolicy(MultiInputPolicy):
         return LayerNormCritic(**kwargs).to(self.device)
 
 
+class AveragedActor:
+    """A TD3 policy mixin with a third actor, actor_avg: a running average of the actor's weights
+    (DDPGDemo moves it after every actor update). predict() acts with it, so the tests and saved
+    models judge the average, except while act_with_average is off (DDPGDemo's exploration). The
+    epoch tests of the obstacle task swing by 0.3 between neighbouring epochs; an average over
+    about 1 / rate updates smooths the iterates the tests would otherwise sample."""
+
+    act_with_average = True
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        self.actor_avg = self.make_actor(features_extractor=None)
+        self.actor_avg.load_state_dict(self.actor.state_dict())
+        self.actor_avg.set_training_mode(False)
+        self.actor_avg.requires_grad_(False)
+
+    def _predict(self, observation, deterministic: bool = False):
+        return (self.actor_avg if self.act_with_average else self.actor)(observation)
+
+
+class AveragedActorPolicy(AveragedActor, MultiInputPolicy):
+    """TD3's policy for dict (goal) observations with an averaged actor for the tests."""
+
+
+class AveragedActorLayerNormCriticPolicy(AveragedActor, LayerNormCriticPolicy):
+    """LayerNormCriticPolicy with an averaged actor for the tests."""
+
+
 class DDPGDemo(TD3):
     """DDPG (TD3's machinery with one critic, no policy delay, no target smoothing; or TD3 with
     --td3) as HER's authors run it (Andrychowicz et al. 2017): target Q clipped to the range a
@@ -159,9 +193,19 @@ class DDPGDemo(TD3):
     action_l2 = 1.0
     random_eps = 0.3
 
+    policy_average = None
+    """The rate of the tests' running average of the actor (AveragedActorPolicy), or None."""
+
     def _sample_action(self, learning_starts, action_noise=None, n_envs=1):
-        # HER's exploration: the noisy policy action, or with probability random_eps a uniform one
-        action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        # HER's exploration: the noisy policy action, or with probability random_eps a uniform one;
+        # from the actor itself where the tests act with its average
+        averaged = getattr(self.policy, "act_with_average", False)
+        self.policy.act_with_average = False
+        try:
+            action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        finally:
+            if averaged:
+                self.policy.act_with_average = True
         if self.num_timesteps >= learning_starts and self.random_eps > 0:
             pick = np.random.random(n_envs) < self.random_eps
             if pick.any():
@@ -205,8 +249,11 @@ class DDPGDemo(TD3):
         return critic_loss.item()
 
     def _update_targets(self) -> None:
+        """After each actor update: the target networks, and the tests' average of the actor."""
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
         polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        if self.policy_average is not None:
+            polyak_update(self.actor.parameters(), self.policy.actor_avg.parameters(), self.policy_average)
 
     def pretrain_on_demos(self, steps: int, progress: bool = True) -> None:
         """Before the first env step: fit the observation normaliser to the demo states, then
@@ -378,6 +425,8 @@ def train(run) -> dict:
         twin = dict(policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5) if cfg.td3 else \
             dict(policy_delay=1, target_policy_noise=0.1, target_noise_clip=0.0)
         policy = LayerNormCriticPolicy if cfg.critic_layer_norm else "MultiInputPolicy"
+        if cfg.policy_average is not None:
+            policy = AveragedActorLayerNormCriticPolicy if cfg.critic_layer_norm else AveragedActorPolicy
         buffer_class, buffer_kwargs = her_buffer(cfg, venv)
         learning_rate = cfg.lr if cfg.lr_final is None else LinearSchedule(cfg.lr, cfg.lr_final, 1.0)
         return DDPGDemo(policy, venv, learning_rate=learning_rate, batch_size=cfg.batch_size, buffer_size=cfg.total_steps,
@@ -390,6 +439,7 @@ def train(run) -> dict:
 
     def attach_demos(model, venv):
         model.action_l2, model.random_eps = cfg.action_l2, cfg.random_eps
+        model.policy_average = cfg.policy_average
         model.reward_min = venv.get_attr("reward_min")[0]  # the training envs' lowest step reward
         if demos is not None:
             model.demo_buffer = demo_buffer(demos, run, venv, cfg.n_sampled_goal)
