@@ -7,6 +7,7 @@ with a video of the first few episodes.
     python -m baselines.evaluate RUN --episodes 100 --video 0 --seed 2000000 --obstacle-shield 0.002
     python -m baselines.evaluate RUN --episodes 100 --video 0 --obstacle-shield 0.002 --obstacle-shield-climb
     python -m baselines.evaluate RUN --episodes 0 --video 0 --demo-starts 10,20,40,70 --demo-episodes 20
+    python -m baselines.evaluate RUN --episodes 100 --video 0 --seed 2000000 --online-actor
 
 Writes <out>/eval.json (summary), <out>/episodes.csv and <out>/video_<seed>.mp4; with
 --failure-videos, also the first failed episodes' videos and, beside each, <out>/strip_<seed>.png:
@@ -106,6 +107,9 @@ def main(argv=None):
                    help="the safety layer with (or --no-: without) its climb (default: as the run trained)")
     p.add_argument("--last", action="store_true",
                    help="test a keep_best run's last policy (last_model.zip) instead of the kept one (final_model.zip)")
+    p.add_argument("--online-actor", action="store_true",
+                   help="a policy_average run: test the actor itself (the one training explored with) instead of "
+                        "the running average of its weights that the run's tests act with")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE * 3, help="first test seed")
     p.add_argument("--out", default=None, help="default: <run>/eval")
     a = p.parse_args(argv)
@@ -122,6 +126,11 @@ def main(argv=None):
 
 def evaluate_run(a) -> dict:
     cfg, model, norm = load_run(a.run, last=a.last)
+    averaged = hasattr(model.policy, "act_with_average")
+    if a.online_actor:
+        if not averaged:
+            raise RunError("--online-actor: this run's tests act with its actor already (it trained without policy_average)")
+        model.policy.act_with_average = False
     for key in ("env_id", "grasp_mode"):
         if getattr(a, key) is not None:
             setattr(cfg, key, getattr(a, key))
@@ -159,7 +168,8 @@ def evaluate_run(a) -> dict:
     out = Path(a.out or Path(a.run) / "eval")
     out.mkdir(parents=True, exist_ok=True)
     rows = evaluate(predict, lambda: run.make_one(cfg.eval_volume), a.episodes, seed_base=a.seed) if a.episodes else []
-    summary = dict(run=str(a.run), policy="last" if a.last else "final", env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
+    actor = ("online" if a.online_actor else "average") if averaged else None
+    summary = dict(run=str(a.run), policy="last" if a.last else "final", actor=actor, env_id=cfg.env_id, randomization=cfg.randomization, volume=cfg.eval_volume,
                    obstacle_shield=getattr(cfg, "obstacle_shield", 0.0),
                    obstacle_shield_climb=getattr(cfg, "obstacle_shield_climb", False),
                    binary_jaw=bool(a.binary_jaw or getattr(cfg, "binary_jaw", False)), **(summarise(rows) if rows else {}))

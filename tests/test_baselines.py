@@ -234,6 +234,20 @@ def test_ddpg_her_policy_average_is_what_the_tests_act_with(tmp_path, rate):
     with torch.no_grad():
         expected = policy.actor(policy.obs_to_tensor(model._last_obs)[0]).numpy()
     assert np.allclose(explored, expected, atol=1e-5) and policy.act_with_average
+    # evaluate.py tests the average, or with --online-actor the actor: other actions, another episode
+    from baselines.evaluate import main as evaluate
+    from baselines.run import RunError
+
+    tested = {flag: evaluate([str(out), "--episodes", "1", "--video", "0", "--out", str(tmp_path / f"ev{flag}"), *flag.split()])
+              for flag in ("", "--online-actor")}
+    assert (tested[""]["actor"], tested["--online-actor"]["actor"]) == ("average", "online")
+    if rate != 1.0:
+        assert tested[""]["final_distance"] != tested["--online-actor"]["final_distance"]
+        plain = tmp_path / "plain"
+        train(write_config(tmp_path, "plain.yaml", algo="ddpg_her", env_id="RlmanReachRail-v1", learning_starts=100,
+                           net_arch=[64, 64]), plain, "total_steps=100")
+        with pytest.raises(RunError, match="--online-actor: this run's tests act with its actor already"):
+            evaluate([str(plain), "--episodes", "1", "--video", "0", "--online-actor"])
 
 
 def test_kidney_curriculum_on_demos_held_to_the_horizon(kidney_horizon_demo, tmp_path, capsys):
