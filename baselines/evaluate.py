@@ -126,7 +126,7 @@ def main(argv=None):
 
 def evaluate_run(a) -> dict:
     cfg, model, norm = load_run(a.run, last=a.last)
-    averaged = hasattr(model.policy, "act_with_average")
+    averaged = hasattr(model.policy, "act_with_average")  # ddpg_her's AveragedActor policies
     if a.online_actor:
         if not averaged:
             raise RunError("--online-actor: this run's tests act with its actor already (it trained without policy_average)")

@@ -153,7 +153,7 @@ class AveragedActor:
     """A TD3 policy mixin with a third actor, actor_avg: a running average of the actor's weights
     (DDPGDemo moves it after every actor update). predict() acts with it, so the tests and saved
     models judge the average, except while act_with_average is off (DDPGDemo's exploration). The
-    epoch tests of the obstacle task swing by 0.3 between neighbouring epochs; an average over
+    epoch tests of the obstacle task swing by 0.1-0.2 between neighbouring epochs; an average over
     about 1 / rate updates smooths the iterates the tests would otherwise sample."""
 
     act_with_average = True
@@ -199,8 +199,9 @@ class DDPGDemo(TD3):
     def _sample_action(self, learning_starts, action_noise=None, n_envs=1):
         # HER's exploration: the noisy policy action, or with probability random_eps a uniform one;
         # from the actor itself where the tests act with its average
-        averaged = getattr(self.policy, "act_with_average", False)
-        self.policy.act_with_average = False
+        averaged = isinstance(self.policy, AveragedActor)
+        if averaged:
+            self.policy.act_with_average = False
         try:
             action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
         finally:
