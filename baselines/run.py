@@ -93,6 +93,8 @@ class Run:
         self.obs_kwargs = {"obstacle_scale": cfg.obstacle_fine_scale} if cfg.obstacle_fine_scale else {}
         if cfg.obstacle_shield:  # the safety layer is part of the controller the policy acts through
             self.obs_kwargs.update(shield_margin=cfg.obstacle_shield, shield_climb=cfg.obstacle_shield_climb)
+        if hasattr(self.algo, "goal_env_kwargs"):  # an algorithm's goal settings (e.g. ddpg_her's other_post_penalty)
+            self.obs_kwargs.update(self.algo.goal_env_kwargs(cfg))
         self.out = Path(out) if out is not None else cfgmod.default_out(cfg)
         self.ckpt = self.out / "checkpoint"
         self.progress = Progress()

@@ -137,11 +137,20 @@ class GoalEnvWrapper(_SingleEnv):
     nothing teaches the policy that tests end at a collision; ending training episodes there
     instead (fail_ends_episode) values a collision as never reaching the goal, with which DDPG+HER
     learnt nothing on the obstacles (docs/learning.md). The penalty reads the achieved goal's own
-    collision flag, so HER's relabelled goals keep it."""
+    collision flag, so HER's relabelled goals keep it.
+
+    other_post_flag (tasks whose goal conditions include grasped_at_site: the rail is carried):
+    the goals get one more condition, not_other_post (the rail is not held by a post other than
+    its grasp site). Success implies it, so the sparse reward of the task's goals is unchanged; it
+    lets other_post_penalty see, from the goals alone, a step that holds the rail by another post.
+    other_post_penalty (>= 0, needs other_post_flag): such a step costs 1 + other_post_penalty. A
+    rail carried by another post still brings its site to a relabelled goal that copies the step's
+    flags, which plain HER rewards; with a penalty of 1 such a goal pays what a miss does."""
 
     def __init__(self, env: gym.Env, ignore_terminations: bool = False, fine_scale: Optional[float] = FINE_SCALE,
                  fail_ends_episode: bool = False, reward_threshold: Optional[float] = None,
-                 collision_penalty: float = 0.0, obstacle_scale: Optional[float] = None):
+                 collision_penalty: float = 0.0, obstacle_scale: Optional[float] = None,
+                 other_post_flag: bool = False, other_post_penalty: float = 0.0):
         super().__init__(env, ignore_terminations, fail_ends_episode)
         u = env.unwrapped
         if u.obs_mode != "state_dict":
@@ -162,7 +171,13 @@ class GoalEnvWrapper(_SingleEnv):
                              f"got {reward_threshold}")
         self.distance_threshold = task_threshold if reward_threshold is None else float(reward_threshold)
         info = u.get_info()
+        self.other_post_flag = bool(other_post_flag)
         self.condition_names = tuple(u.goal_conditions(info))
+        if self.other_post_flag:
+            if "grasped_at_site" not in self.condition_names or "is_grasped" not in info:
+                raise ValueError(f"other_post_flag needs a task that carries the rail by its grasp site (goal conditions "
+                                 f"with grasped_at_site); {u.spec.id if u.spec else u} has {list(self.condition_names)}")
+            self.condition_names = self.condition_names + ("not_other_post",)
         tol = u.GOAL_DIRECTION_TOLERANCE_DEG
         self.direction_tolerance_deg = None if tol is None else float(tol)
         self.flags_from = 3 if tol is None else 6  # goal index of the first condition flag: point (3), direction (3) if any
@@ -174,10 +189,16 @@ class GoalEnvWrapper(_SingleEnv):
                              f"(RlmanPickPlaceRailObstacles-v1); {u.spec.id if u.spec else u} has {list(self.condition_names)}")
         self.collision_penalty = float(collision_penalty)
         self._collision_flag = self.flags_from + self.condition_names.index("no_collision") if collision_penalty else None
+        if not (np.isfinite(other_post_penalty) and other_post_penalty >= 0.0):
+            raise ValueError(f"other_post_penalty must be a finite number >= 0, got {other_post_penalty}")
+        if other_post_penalty and not self.other_post_flag:
+            raise ValueError("other_post_penalty needs other_post_flag (the goals' not_other_post condition)")
+        self.other_post_penalty = float(other_post_penalty)
+        self._other_post_flag = self.flags_from + self.condition_names.index("not_other_post") if other_post_penalty else None
         # the env's sparse reward uses the task's radius and no penalty
-        self.own_reward = self.distance_threshold != task_threshold or bool(self.collision_penalty)
+        self.own_reward = self.distance_threshold != task_threshold or bool(self.collision_penalty) or bool(self.other_post_penalty)
         if self.own_reward and u.reward_mode != "sparse":
-            raise ValueError(f"reward_threshold and collision_penalty change the sparse reward; the env has "
+            raise ValueError(f"reward_threshold, collision_penalty and other_post_penalty change the sparse reward; the env has "
                              f"reward_mode={u.reward_mode!r} (make it with reward_mode='sparse')")
         obs = self._goal_obs(u.get_obs(info), info)
         box = lambda x: gym.spaces.Box(-np.inf, np.inf, x.shape, dtype=np.float32)
@@ -187,6 +208,8 @@ class GoalEnvWrapper(_SingleEnv):
         """(achieved_goal, desired_goal) of the env's current state, info = env.get_info()."""
         u = self.env.unwrapped
         conditions = u.goal_conditions(info)
+        if self.other_post_flag:
+            conditions = dict(conditions, not_other_post=~(info["is_grasped"] & ~info["grasped_at_site"]))
         flags = [c.to(torch.float32)[:, None] for c in conditions.values()]
         achieved, desired = [u.achieved_goal().to(torch.float32)], [u.desired_goal().to(torch.float32)]
         if self.direction_tolerance_deg is not None:
@@ -234,12 +257,12 @@ class GoalEnvWrapper(_SingleEnv):
 
     @property
     def reward_min(self) -> float:
-        """The lowest step reward: -1, or -(1 + collision_penalty)."""
-        return -1.0 - self.collision_penalty
+        """The lowest step reward: -1, less the penalties (collision, other post)."""
+        return -1.0 - self.collision_penalty - self.other_post_penalty
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
         """Sparse reward (0 success, -1 otherwise, less collision_penalty where the achieved goal
-        has collided) of goals (..., D); vectorised over leading dims, reads nothing but the goals."""
+        has collided and other_post_penalty where it holds the rail by another post) of goals (..., D); vectorised over leading dims, reads nothing but the goals."""
         achieved = torch.as_tensor(np.asarray(achieved_goal, dtype=np.float32))
         desired = torch.as_tensor(np.asarray(desired_goal, dtype=np.float32))
         if achieved.shape != desired.shape or achieved.shape[-1] != self.goal_dim:
@@ -256,6 +279,8 @@ class GoalEnvWrapper(_SingleEnv):
         reward = ok.to(torch.float32) - 1.0
         if self._collision_flag is not None:
             reward = reward - self.collision_penalty * (achieved[..., self._collision_flag] < 0.5).to(torch.float32)
+        if self._other_post_flag is not None:
+            reward = reward - self.other_post_penalty * (achieved[..., self._other_post_flag] < 0.5).to(torch.float32)
         return reward.numpy()
 
     def goal_distance(self, achieved_goal, desired_goal) -> np.ndarray:
@@ -427,10 +452,10 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
              render_mode: Optional[str] = None, image_size: int = 64, fine_scale: Optional[float] = FINE_SCALE,
              fail_ends_episode: bool = False, reward_threshold: Optional[float] = None, collision_penalty: float = 0.0,
              obstacle_scale: Optional[float] = None, shield_margin: Optional[float] = None, shield_climb: bool = False,
-             **env_kwargs) -> gym.Env:
+             other_post_flag: bool = False, other_post_penalty: float = 0.0, **env_kwargs) -> gym.Env:
     """One env for SB3 (see the module doc). env_kwargs go to gym.make: control_mode,
     reward_mode, randomization, volume, grasp_mode, ... fine_scale, reward_threshold, collision_penalty,
-    obstacle_scale: GoalEnvWrapper's;
+    obstacle_scale, other_post_flag, other_post_penalty: GoalEnvWrapper's;
     fail_ends_episode: with ignore_terminations, a fail still ends the episode (_SingleEnv._flags);
     shield_margin (metres; the obstacles task in pd_ee_delta_pos): every action passes through
     rlman_ms.wrappers.ObstacleShieldWrapper, which keeps the tool and a rail it holds or pushes
@@ -443,6 +468,8 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         raise ValueError(f"collision_penalty is a goal env's (kind='goal'), not kind={kind!r}'s")
     if obstacle_scale is not None and kind != "goal":
         raise ValueError(f"obstacle_scale is a goal env's (kind='goal'), not kind={kind!r}'s")
+    if (other_post_flag or other_post_penalty) and kind != "goal":
+        raise ValueError(f"other_post_flag and other_post_penalty are a goal env's (kind='goal'), not kind={kind!r}'s")
     if shield_climb and shield_margin is None:
         raise ValueError("shield_climb is the safety layer's: give shield_margin too")
     for key in ("obs_mode", "num_envs", "sim_backend"):
@@ -457,7 +484,7 @@ def make_env(env_id: str, kind: str = "state", *, seed: Optional[int] = None, ig
         env = ObstacleShieldWrapper(env, shield_margin, climb=shield_climb)
     if kind == "goal":
         env = GoalEnvWrapper(env, ignore_terminations, fine_scale, fail_ends_episode, reward_threshold, collision_penalty,
-                             obstacle_scale)
+                             obstacle_scale, other_post_flag, other_post_penalty)
     elif kind == "image":
         # one grey channel per sensor camera: the endoscope alone unless the task was made with more
         env = FlatEnv(EndoscopeGreyWrapper(env, size=image_size, camera=None), ignore_terminations, fail_ends_episode)

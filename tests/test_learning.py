@@ -5,6 +5,7 @@ import torch
 import pytest
 
 import rlman_ms
+from rlman_ms import geometry as geo
 from rlman_ms.experts import make_expert
 from baselines.wrappers import DiscreteStepActions
 from rlman_ms.learning import GoalEnvWrapper, make_env, make_vec_env
@@ -562,6 +563,46 @@ def test_obstacle_shield_climb_lifts_a_push_against_an_obstacle_over_it():
     assert not collided and past_far_side > 0.05 and above_top > 0.004 and not shielded  # over it and on
     with pytest.raises(ValueError, match="shield_climb is the safety layer's"):
         make_env("RlmanPickPlaceRailObstacles-v1", "goal", shield_climb=True)
+
+
+def test_other_post_penalty_charges_a_rail_held_by_another_post():
+    """other_post_flag: the goals get not_other_post, 1 while the rail is free or held at its
+    grasp site and 0 once it is held by another post; the sparse reward of the task's goals is
+    unchanged. other_post_penalty: a step holding another post costs 1 + penalty, and so does a
+    relabelled goal met there (the achieved goal's own flag), while one met at the site costs 0."""
+    from conftest import grasp_with_expert
+
+    env = make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse", ignore_terminations=True,
+                   other_post_flag=True, other_post_penalty=1.0)
+    assert env.condition_names == ("grasped_at_site", "not_other_post") and env.reward_min == -2.0
+    obs, _ = env.reset(seed=3)
+    assert obs["achieved_goal"][4] == 1.0  # nothing held
+    assert grasp_with_expert(env)
+    u = env.unwrapped
+    hold = np.array([0.0, 0.0, 0.0, -1.0], dtype=np.float32)  # stay, jaws closed
+    obs, r, _, _, info = env.step(hold)
+    assert info["grasped_at_site"] and obs["achieved_goal"][3:].tolist() == [1.0, 1.0] and r == -1.0
+    held_at_site = obs["achieved_goal"].copy()
+    # the episode's grasp site moves to the next post: the jaws now hold the rail by another one
+    u.grasp_site_idx[:] = (u.grasp_site_idx + 1) % geo.RAIL_NUM_SITES
+    obs, r, _, _, info = env.step(hold)
+    assert info["is_grasped"] and not info["grasped_at_site"]
+    assert obs["achieved_goal"][3:].tolist() == [0.0, 0.0] and r == -2.0
+    other_post = obs["achieved_goal"]
+    goals = np.stack([held_at_site, other_post])
+    assert env.compute_reward(goals, goals).tolist() == [0.0, -1.0]  # relabelled goals met at each step
+    # the flag alone changes no reward: the task's sparse reward, -1 off the goal
+    flag_only = make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse", other_post_flag=True)
+    assert flag_only.reward_min == -1.0 and flag_only.compute_reward(goals, goals).tolist() == [0.0, 0.0]
+    assert flag_only.observation_space["achieved_goal"].shape == (5,)
+    with pytest.raises(ValueError, match="other_post_penalty needs other_post_flag"):
+        make_env("RlmanPickPlaceRail-v1", "goal", reward_mode="sparse", other_post_penalty=1.0)
+    with pytest.raises(ValueError, match="other_post_flag needs a task that carries the rail by its grasp site"):
+        make_env("RlmanReachRail-v1", "goal", reward_mode="sparse", other_post_flag=True)
+    with pytest.raises(ValueError, match="other_post_flag and other_post_penalty are a goal env's"):
+        make_env("RlmanPickPlaceRail-v1", "state", other_post_flag=True)
+    for e in (env, flag_only):
+        e.close()
 
 
 def test_collision_penalty_charges_colliding_steps_and_their_relabelled_goals():

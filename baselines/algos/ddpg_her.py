@@ -79,6 +79,9 @@ PARAMS = {
                               check=positive),
     "collision_penalty": Param(0.0, FLOAT, "training reward: extra cost of a step that collides (goal envs whose goal "
                                "conditions include no_collision: the obstacles); tests judge success only", check=non_negative),
+    "other_post_penalty": Param(0.0, FLOAT, "training reward: extra cost of a step that holds the rail by a post other "
+                                "than its grasp site (carry tasks); every env's goals then get the not_other_post "
+                                "condition (rlman_ms.learning.GoalEnvWrapper); tests judge success only", check=non_negative),
     "binary_jaw": Param(False, BOOL, "the jaw action as a switch, in training and tests: below 0 closes fully, else opens (BinaryJawActions)"),
     "bc_pretrain_steps": Param(0, INT, "BC (actor) and TD (critic) updates on the demos before the first env step", check=non_negative),
     "n_sampled_goal": Param(4, INT, "HER: relabelled goals per transition", check=positive),
@@ -122,6 +125,11 @@ def check(cfg) -> list[str]:
 
 def wrap_env(cfg):
     return BinaryJawActions if cfg.binary_jaw else None
+
+
+def goal_env_kwargs(cfg) -> dict:
+    """make_env settings of every env of the run, the tests' too: they shape the goals the policy reads."""
+    return dict(other_post_flag=True) if cfg.other_post_penalty else {}
 
 
 class LayerNormCritic(ContinuousCritic):
@@ -414,6 +422,8 @@ def configure_envs(run) -> None:
         run.train_make_kwargs["reward_threshold"] = cfg.reward_threshold
     if cfg.collision_penalty:
         run.train_make_kwargs["collision_penalty"] = cfg.collision_penalty
+    if cfg.other_post_penalty:
+        run.train_make_kwargs["other_post_penalty"] = cfg.other_post_penalty
 
 
 def train(run) -> dict:
