@@ -1007,6 +1007,41 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
         evaluate([str(out), "--episodes", "1", "--video", "0", "--obstacle-shield", "0", "--obstacle-shield-climb"])
 
 
+def test_ddpg_other_post_penalty_reaches_the_training_envs_and_every_goal(tmp_path, monkeypatch):
+    """other_post_penalty: the training envs (and with them HER and the demo buffer) charge it and
+    clip the critic's targets to it; every env, the tests' too, has the not_other_post condition
+    in its goals, so the saved policy reads goals of the same shape, and evaluate.py runs it."""
+    from baselines.algos.ddpg_her import DDPGDemo, configure_envs
+    from baselines.run import Run
+    from rlman_ms.learning import GoalEnvWrapper
+
+    floors = []
+    original = DDPGDemo.td_target
+    monkeypatch.setattr(DDPGDemo, "td_target", staticmethod(
+        lambda r, d, q, gamma, reward_min=-1.0: (floors.append(reward_min), original(r, d, q, gamma, reward_min))[1]))
+    out = tmp_path / "run"
+    config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRail-v1", learning_starts=100,
+                          other_post_penalty=1.0, net_arch=[32, 32])
+    train(config, out, "total_steps=200")
+    assert floors and set(floors) == {-2.0}
+    cfg, model, _ = load_run(out)
+    run = Run(cfg, out=out)
+    configure_envs(run)
+    venv = run.make_venv(seed=0)
+    trained = venv.envs[0]
+    while not isinstance(trained, GoalEnvWrapper):
+        trained = trained.env
+    tested = run.make_one()
+    assert trained.other_post_penalty == 1.0 and tested.other_post_penalty == 0.0
+    assert trained.condition_names == tested.condition_names == ("grasped_at_site", "not_other_post")
+    assert model.observation_space["achieved_goal"].shape == tested.observation_space["achieved_goal"].shape == (5,)
+    venv.close()
+    tested.close()
+    from baselines.evaluate import main as evaluate
+    ev = evaluate([str(out), "--episodes", "1", "--video", "0", "--out", str(tmp_path / "ev")])
+    assert ev["eval_episodes"] == 1
+
+
 def test_her_keep_conditions_relabels_the_goal_point_only():
     """her_keep_conditions: a rail carried by another post than its grasp site (grasped_at_site
     0 all episode) meets some of plain HER's relabelled goals, which copy that 0, and none of the
