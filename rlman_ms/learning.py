@@ -262,7 +262,8 @@ class GoalEnvWrapper(_SingleEnv):
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray:
         """Sparse reward (0 success, -1 otherwise, less collision_penalty where the achieved goal
-        has collided and other_post_penalty where it holds the rail by another post) of goals (..., D); vectorised over leading dims, reads nothing but the goals."""
+        has collided and other_post_penalty where it holds the rail by another post) of goals
+        (..., D); vectorised over leading dims, reads nothing but the goals."""
         achieved = torch.as_tensor(np.asarray(achieved_goal, dtype=np.float32))
         desired = torch.as_tensor(np.asarray(desired_goal, dtype=np.float32))
         if achieved.shape != desired.shape or achieved.shape[-1] != self.goal_dim:
