@@ -1,0 +1,74 @@
+algo: ddpg_her
+env_id: RlmanPickPlaceRailObstacles-v1
+label: ddpg_her_demos+reset50fine5_reward2mm_shield_climb_lrdecay_keepquarter_best60k_avg001_otherpost1
+description: 'The best60k_avg001_otherpost1 row starting half of its training episodes
+  from a demo''s state (demo_reset_prob 0.5, not 0.25; the one change): its misses
+  are late in the episode (a grasp that stalls or closes just off the site, a placement
+  3-4 mm off), which demo-state starts practise more.'
+seeds:
+- 0
+- 1
+- 2
+- 3
+total_steps: 60000
+num_envs: 1
+obs_mode: state
+control_mode: null
+reward_mode: sparse
+randomization: null
+volume: full
+eval_volume: full
+grasp_mode: null
+views: endoscope
+demos: demos/RlmanPickPlaceRailObstacles-v1/scripted/trajectory.h5
+epoch_episodes: 50
+eval_episodes: 50
+final_eval_episodes: 100
+keep_best: true
+goal_fine_scale: 0.005
+obstacle_fine_scale: 0.0
+obstacle_shield: 0.002
+obstacle_shield_climb: true
+continue_from_label: null
+report: true
+td3: false
+critic_layer_norm: false
+lr: 0.001
+lr_final: 0.0001
+batch_size: 256
+demo_batch_size: 128
+bc_weight: 1.0
+q_filter: true
+gamma: 0.98
+tau: 0.05
+action_l2: 1.0
+random_eps: 0.3
+noise: 0.2
+learning_starts: 1000
+demo_reset_prob: 0.5
+demo_curriculum: false
+curriculum_step: 5
+curriculum_window: 20
+curriculum_threshold: 0.6
+curriculum_hold: 50
+curriculum_judge: once
+curriculum_final_prob: null
+fail_ends_episode: false
+reward_threshold: 0.002
+collision_penalty: 0.0
+other_post_penalty: 1.0
+binary_jaw: false
+bc_pretrain_steps: 0
+n_sampled_goal: 4
+her_keep_conditions: true
+her_keep_share: 0.25
+train_freq: 10
+gradient_steps: 4
+net_arch:
+- 256
+- 256
+- 256
+policy_average: 0.001
+threads: 1
+seed: 1
+config_file: baselines/configs/RlmanPickPlaceRailObstacles-v1/ddpg_her_demos_fine5_reward2mm_shield_climb_lrdecay_keepquarter_best60k_avg001_otherpost1_reset50.yaml
