@@ -945,6 +945,32 @@ def test_ddpg_values_a_fail_as_an_absorbing_failure():
     assert torch.allclose(target, torch.tensor([[-10.8], [-250.0], [0.0], [-83.4]]))
 
 
+def record_td_floors(monkeypatch) -> list:
+    """The reward_min of every critic target DDPGDemo computes (the TD clip's floor), as it runs."""
+    from baselines.algos.ddpg_her import DDPGDemo
+
+    floors = []
+    original = DDPGDemo.td_target
+    monkeypatch.setattr(DDPGDemo, "td_target", staticmethod(
+        lambda r, d, q, gamma, reward_min=-1.0: (floors.append(reward_min), original(r, d, q, gamma, reward_min))[1]))
+    return floors
+
+
+def trained_and_tested_goal_envs(cfg, out):
+    """A ddpg_her run's training venv, its first env's GoalEnvWrapper and the tests' env."""
+    from baselines.algos.ddpg_her import configure_envs
+    from baselines.run import Run
+    from rlman_ms.learning import GoalEnvWrapper
+
+    run = Run(cfg, out=out)
+    configure_envs(run)
+    venv = run.make_venv(seed=0)
+    trained = venv.envs[0]
+    while not isinstance(trained, GoalEnvWrapper):
+        trained = trained.env
+    return venv, trained, run.make_one()
+
+
 def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path, monkeypatch):
     """collision_penalty: the training envs (and with them HER's relabelling and the demo buffer)
     charge it, the test envs do not, and the critic's targets are clipped to what it allows.
@@ -953,14 +979,10 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     the her_keep_share asked.
     obstacle_shield (and its climb): every env acts through the safety
     layer, and a test with obstacle_shield 0 (baselines.evaluate --obstacle-shield 0) acts without it."""
-    from baselines.algos.ddpg_her import DDPGDemo, configure_envs
     from baselines.run import Run
-    from rlman_ms.learning import GoalEnvWrapper, make_env
+    from rlman_ms.learning import make_env
 
-    floors = []
-    original = DDPGDemo.td_target
-    monkeypatch.setattr(DDPGDemo, "td_target", staticmethod(
-        lambda r, d, q, gamma, reward_min=-1.0: (floors.append(reward_min), original(r, d, q, gamma, reward_min))[1]))
+    floors = record_td_floors(monkeypatch)
     out = tmp_path / "run"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRailObstacles-v1", learning_starts=100,
                           collision_penalty=4.0, obstacle_fine_scale=0.01, obstacle_shield=0.002, obstacle_shield_climb=True,
@@ -971,13 +993,7 @@ def test_ddpg_collision_penalty_reaches_the_training_envs_and_the_clip(tmp_path,
     from baselines.algos.ddpg_her import ConditionKeepingHerBuffer
     assert type(model.replay_buffer) is ConditionKeepingHerBuffer and model.replay_buffer.flags_from == 3
     assert model.replay_buffer.keep_share == 0.5
-    run = Run(cfg, out=out)
-    configure_envs(run)
-    venv = run.make_venv(seed=0)
-    trained = venv.envs[0]
-    while not isinstance(trained, GoalEnvWrapper):
-        trained = trained.env
-    tested = run.make_one()
+    venv, trained, tested = trained_and_tested_goal_envs(cfg, out)
     assert trained.collision_penalty == 4.0 and tested.collision_penalty == 0.0
     assert trained.obstacle_scale == tested.obstacle_scale == 0.01
     from rlman_ms.wrappers import ObstacleShieldWrapper
@@ -1011,27 +1027,14 @@ def test_ddpg_other_post_penalty_reaches_the_training_envs_and_every_goal(tmp_pa
     """other_post_penalty: the training envs (and with them HER and the demo buffer) charge it and
     clip the critic's targets to it; every env, the tests' too, has the not_other_post condition
     in its goals, so the saved policy reads goals of the same shape, and evaluate.py runs it."""
-    from baselines.algos.ddpg_her import DDPGDemo, configure_envs
-    from baselines.run import Run
-    from rlman_ms.learning import GoalEnvWrapper
-
-    floors = []
-    original = DDPGDemo.td_target
-    monkeypatch.setattr(DDPGDemo, "td_target", staticmethod(
-        lambda r, d, q, gamma, reward_min=-1.0: (floors.append(reward_min), original(r, d, q, gamma, reward_min))[1]))
+    floors = record_td_floors(monkeypatch)
     out = tmp_path / "run"
     config = write_config(tmp_path, algo="ddpg_her", env_id="RlmanPickPlaceRail-v1", learning_starts=100,
                           other_post_penalty=1.0, net_arch=[32, 32])
     train(config, out, "total_steps=200")
     assert floors and set(floors) == {-2.0}
     cfg, model, _ = load_run(out)
-    run = Run(cfg, out=out)
-    configure_envs(run)
-    venv = run.make_venv(seed=0)
-    trained = venv.envs[0]
-    while not isinstance(trained, GoalEnvWrapper):
-        trained = trained.env
-    tested = run.make_one()
+    venv, trained, tested = trained_and_tested_goal_envs(cfg, out)
     assert trained.other_post_penalty == 1.0 and tested.other_post_penalty == 0.0
     assert trained.condition_names == tested.condition_names == ("grasped_at_site", "not_other_post")
     assert model.observation_space["achieved_goal"].shape == tested.observation_space["achieved_goal"].shape == (5,)
